@@ -38,7 +38,10 @@ TOLERANCE = {
 }
 #: Backends that solve the degenerate soft-output-limit steps reliably (see README):
 #: OSQP and ProxSuite hit their iteration limits there at tight tolerances.
-SOFT_RELIABLE = ["clarabel", "qpsolvers:daqp", "qpsolvers:clarabel"]
+SOFT_RELIABLE = ["daqp", "clarabel", "proxsuite", "osqp", "qpsolvers:daqp"]
+#: The accepted first move of every backend is within this of the exact optimum: the
+#: optimality check refines each plan on its active set (issue 10's goal: 1e-8).
+ACCEPTED_MOVE_TOL = 1e-8
 PLANT = control.tf([1.1], [1.0, 2.2, 1.0])
 
 
@@ -120,8 +123,8 @@ def test_active_limits_closed_loop_agree_with_reference(paper_model, backend):
     move, cost, failures, active = _lockstep(paper_model, paper_limits(), backend)
     assert active > 100  # the limits really were active part of the time
     assert failures == 0
-    move_tol, cost_tol = TOLERANCE[backend]
-    assert move <= move_tol and cost <= cost_tol, (move, cost)
+    # every accepted plan is the exact optimum: refined on its active set (refine.py)
+    assert move <= ACCEPTED_MOVE_TOL and cost <= 1e-9, (move, cost)
 
 
 @needs_daqp
@@ -129,7 +132,7 @@ def test_active_limits_closed_loop_agree_with_reference(paper_model, backend):
 def test_soft_output_limit_closed_loop_agree_with_reference(paper_model, backend):
     move, cost, failures, _ = _lockstep(paper_model, paper_limits(y_max=1.3), backend, 600)
     assert failures == 0
-    assert move <= 5e-4 and cost <= 1e-6, (move, cost)
+    assert move <= ACCEPTED_MOVE_TOL and cost <= 1e-9, (move, cost)
 
 
 @pytest.mark.parametrize(
@@ -175,9 +178,17 @@ def test_fast_path_plan_equals_qp_optimum(paper_model):
 
 @needs_daqp
 def test_soft_output_limit_met_when_feasible(paper_model):
-    mpc = MPC(paper_model, N=10, Qu=0.1, limits=Limits(y_max=1.05), solver="daqp")
+    # y_from=1: every row the moves reach is limited: held to the plant's mismatch
+    mpc = MPC(paper_model, N=10, Qu=0.1, limits=Limits(y_max=1.05, y_from=1), solver="daqp")
     tr = simulate(mpc, PLANT, 300, reference=signals.step(1.0, 1.0))
     assert tr.y_true.max() <= 1.05 + 1e-3  # unconstrained overshoots; here it is held
+    # automatic rows: y_{k+1} of this relative-degree-2 plant is left out, so the limit
+    # holds from the next sample on; the excess is within what one move changes y_{k+1}
+    mpc = MPC(paper_model, N=10, Qu=0.1, limits=Limits(y_max=1.05), solver="daqp")
+    assert mpc.problem.f_idx.min() == 1  # rows from y_{k+2}
+    tr = simulate(mpc, PLANT, 300, reference=signals.step(1.0, 1.0))
+    one_move = abs(mpc.predictor.G[0, 0]) * np.abs(tr.du).max()
+    assert 1.05 < tr.y_true.max() <= 1.05 + 1e-3 + one_move
     free = simulate(MPC(paper_model, N=10, Qu=0.1), PLANT, 300, reference=signals.step(1.0, 1.0))
     assert free.y_true.max() > 1.05
     # an unreachable soft limit never makes the QP infeasible
@@ -201,7 +212,10 @@ def test_setup_once_equals_fresh_setup_every_step(backend):
         data = P.qp_data()
         fresh.setup(data)
         sol = fresh.solve(P.g, P.l, P.u, P.lb, P.ub)
-        np.testing.assert_allclose(mpc.last.z, sol.x, atol=max(TOLERANCE[backend][0] * 10, 1e-9))
+        # the controller applies the plan refined on the solver's active set (refine.py)
+        verdict = mpc._rungs[0].check.refine(sol.x, P.g, P.l, P.u)
+        assert verdict.ok, verdict
+        np.testing.assert_allclose(mpc.last.z, verdict.z, atol=1e-9)
 
 
 class Ignoring(Backend):
@@ -248,7 +262,7 @@ class Failing(Backend):
 def test_verification_rejects_a_plan_that_violates_limits(paper_model):
     mpc = MPC(paper_model, N=10, limits=paper_limits(), solver=Ignoring(), fast_path=False)
     u = mpc.step(0.0, 1.0)
-    assert mpc.last.status is Status.INACCURATE and "verification" in mpc.last.raw_status
+    assert mpc.last.status is Status.INACCURATE and "optimality check" in mpc.last.raw_status
     assert mpc.last.path == "fallback"
     assert abs(u[0]) <= 0.08  # the fallback is clipped to the hard limits
 

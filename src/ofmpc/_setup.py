@@ -20,20 +20,47 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "limit_tol": 1e-6,
     "time_limit": None,
     "explicit_gain": False,
+    "kkt_tol": 1e-9,
 }
 
 
-def make_qp_backend(P: Problem, solver: Any, qp_solver: str | None,
-                    solver_options: dict[str, Any]) -> Backend | None:
-    """The QP backend a controller needs (``None``: unconstrained QR only), validated."""
+def make_qp_backends(P: Problem, solver: Any, qp_solver: Any,
+                     solver_options: dict[str, Any]) -> list[Backend]:
+    """The chain of QP backends a controller tries in turn (empty: unconstrained QR only).
+
+    ``solver`` (or, with ``solver="qr"``, ``qp_solver``) may be one name or Backend, or a
+    tuple/list of them: a plan one backend cannot deliver (failed, or rejected by the
+    optimality check) is asked of the next.  ``solver_options`` go to every backend made
+    from a name.
+    """
+    if isinstance(solver, (tuple, list)):
+        if not solver:
+            raise ConfigurationError("solver: expected a backend name, a Backend or a "
+                                     "non-empty sequence of them, found an empty sequence")
+        return [b for item in solver for b in make_qp_backends(P, item, qp_solver,
+                                                                solver_options)]
+    if isinstance(qp_solver, (tuple, list)):
+        if not qp_solver:
+            raise ConfigurationError("qp_solver: expected a backend name or a non-empty "
+                                     "sequence of them, found an empty sequence")
+        return [b for item in qp_solver for b in make_qp_backends(P, solver, item,
+                                                                   solver_options)]
     qp = _choose_qp_backend(P, solver, qp_solver, solver_options)
-    if qp is not None and not qp.handles_constraints and (P.has_constraints or P.ns):
+    if qp is None:
+        return []
+    if not qp.handles_constraints and (P.has_constraints or P.ns):
         arg = "qp_solver" if qp_solver is not None else "solver"
         raise ConfigurationError(
             f"{arg}: expected a backend that handles limits, found {qp.name!r} "
             f"(unconstrained only); installed: {available_backends(True)}"
         )
-    return qp
+    return [qp]
+
+
+def twin(backend: Backend) -> Backend:
+    """A fresh backend of the same kind and options (for another problem of the ladder)."""
+    return type(backend)(**backend.options)
+
 
 def _choose_qp_backend(P: Problem, solver: Any, qp_solver: str | None,
                        solver_options: dict[str, Any]) -> Backend | None:
@@ -94,6 +121,16 @@ def checked_options(options: dict[str, Any]) -> dict[str, Any]:
     ):
         raise InvalidOptionError(f"limit_tol: expected a finite number >= 0, found {tol!r}")
     out["limit_tol"] = float(tol)
+    kkt = out["kkt_tol"]
+    if (
+        isinstance(kkt, (bool, np.bool_))
+        or not isinstance(kkt, numbers.Real)
+        or not (0.0 < float(kkt) < 1e-2)
+    ):
+        raise InvalidOptionError(
+            f"kkt_tol: expected a number with 0 < kkt_tol < 1e-2, found {kkt!r}"
+        )
+    out["kkt_tol"] = float(kkt)
     out["time_limit"] = time_limit_option(out["time_limit"])
     return out
 

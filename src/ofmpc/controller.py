@@ -23,7 +23,7 @@ import scipy.linalg
 from scipy.linalg.lapack import dtrtrs
 
 from ._runtime import FINITE_MESSAGE, reference, signal
-from ._setup import checked_options, make_qp_backend, time_limit_option
+from ._setup import checked_options, make_qp_backends, time_limit_option, twin as _twin
 from ._validation import all_bounded, as_float_array, bounded_scalar
 from .exceptions import (
     ConfigurationError,
@@ -33,6 +33,7 @@ from .limits import Limits
 from .models import ARXModel
 from .predictor import Form, Predictor
 from .problem import Problem
+from .refine import ActiveSetCheck
 from .solvers import (
     Backend,
     Solution,
@@ -48,6 +49,20 @@ if TYPE_CHECKING:
 __all__ = ["MPC", "PATHS", "StepInfo"]
 
 
+class _Rung:
+    """One rung of the relaxation ladder: a problem, its backend chain, its optimality check."""
+
+    __slots__ = ("name", "problem", "backends", "check")
+
+    def __init__(self, name: str, problem: Problem, backends: list[Backend], R: np.ndarray,
+                 tol: float) -> None:
+        self.name, self.problem, self.backends = name, problem, backends
+        P = problem
+        L = np.eye(P.nz)
+        L[: P.nv, : P.nv] = R.T  # H_vv = A_v^T A_v = R1^T R1; the slack block is I
+        self.check = ActiveSetCheck(P.H, P.C, P.lb, P.ub, L, tol=tol)
+        for backend in backends:
+            backend.setup(P.qp_data())
 
 
 class MPC:
@@ -115,12 +130,23 @@ class MPC:
         P = self.problem
         self.qr = QRBackend()
         self.qr.setup(unconstrained_qp(P.H[: P.nv, : P.nv], np.zeros(P.nv), P.A_v))
-        self.qp = make_qp_backend(P, solver, qp_solver, solver_options or {})
-        if self.qp is not None:
-            self.qp.setup(P.qp_data())
+        chain = make_qp_backends(P, solver, qp_solver, solver_options or {})
+        self.qp: Backend | None = chain[0] if chain else None
         self.solver_name = self.qp.name if self.qp is not None and solver != "qr" else "qr"
-        P.unconstrained_maps(cast(np.ndarray, self.qr.Q1))  # set up with A: Q1 exists
+        Q1T = cast(np.ndarray, self.qr.Q1)
+        P.unconstrained_maps(Q1T)  # set up with A: Q1 exists
         self._R = self.qr.R
+        tol = self.options["kkt_tol"]
+        # The relaxation ladder (limits.py): the limits as configured, then, when some
+        # output limits are hard, the same limits all soft.
+        self._rungs: list[_Rung] = []
+        if chain:
+            self._rungs.append(_Rung("configured", P, chain, self._R, tol))
+            if P.hard_outputs:
+                soft = Problem(self.predictor, No, Qy, Qu, limits, soften=True)
+                soft.unconstrained_maps(Q1T)
+                self._rungs.append(_Rung("softened", soft, [_twin(b) for b in chain],
+                                         self._R, tol))
         self._gain = None
         if self.options["explicit_gain"]:
             Rinv = scipy.linalg.solve_triangular(self._R, np.eye(P.nv))
@@ -180,7 +206,7 @@ class MPC:
         self._d = np.concatenate([np.zeros(P.ny), P.steady_history(y0, u0)])
         self._d_next = self._d.copy()
         self._primed = y is not None
-        self._plan: np.ndarray | None = None  # last optimal z, for warm start / fallback
+        self._plan: np.ndarray | None = None  # last plan v (no slacks): warm start, fallback
         self.k = 0
         self.last: StepInfo | None = None
 
@@ -238,11 +264,16 @@ class MPC:
         else:
             wvec = preview = wk
         limit = self.options["time_limit"] if time_limit is None else time_limit_option(time_limit)
-        z, sol, path, violation, c1, t_solve = self._solve(dn, hn, wvec, u_prev, limit)
+        out = self._solve(dn, hn, wvec, u_prev, limit, t0)
+        z, P = out.z, out.problem
         if pred.form == "incremental":
-            du = z[:nu]
+            if out.path != "recovery":  # the hard limits hold exactly, not to a tolerance
+                z[:nu] = P.project(z[:nu], u_prev)
+            du = z[:nu].copy()
             u = u_prev + du
         else:
+            if out.path != "recovery":
+                z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev)
             u = z[:nu].copy()
             du = u - u_prev
         # Commit.
@@ -256,26 +287,23 @@ class MPC:
             u,
             du,
             z,
-            sol.status,
-            sol.raw_status,
-            path,
-            self._backend_of(path),
-            sol.iterations,
-            t_solve,
+            out.solution.status,
+            out.solution.raw_status,
+            out.path,
+            out.backend,
+            out.solution.iterations,
+            out.solve_time,
             time.perf_counter() - t0,
-            violation,
-            self.problem,
+            out.violation,
+            P,
             d_used,
             preview,
-            c1,
+            out.c1,
             self.options["limit_tol"],
+            out.rung,
+            out.verdict,
         )
         return u.copy()
-
-    def _backend_of(self, path: str) -> str:
-        if path in ("unconstrained", "fast") or self.qp is None:
-            return "qr"
-        return self.qp.name
 
     def _unconstrained(self, dn: np.ndarray, hn: np.ndarray, w: np.ndarray):
         """The QR plan of eq. (31): ``c1 = Q1^T b`` from the folded maps, then ``R1 z = c1``.
@@ -296,13 +324,12 @@ class MPC:
         # v.v is finite iff every entry is (a plan beyond 1e154 counts as a failure)
         return v, c1, info == 0 and math.isfinite(v.dot(v)), t
 
-    def _solve(self, dn, hn, w, u_prev, time_limit):
-        """Return ``(z, solution, path, violation, c1, seconds)``.
+    def _solve(self, dn, hn, w, u_prev, time_limit, t0) -> _Outcome:
+        """The plan of this step and how it was found (never raises for a solver failure).
 
-        Never raises for a solver failure.  Raises :class:`MeasurementError` (before any
-        state changes) when the step's data make the unconstrained plan non-finite: the
-        factor ``R1`` was checked non-singular at construction, so only data too large
-        for the model can do that.
+        Raises :class:`MeasurementError` (before any state changes) when the step's data
+        make the unconstrained plan non-finite: the factor ``R1`` was checked non-singular
+        at construction, so only data too large for the model can do that.
         """
         P = self.problem
         if not self._constrained or self.options["fast_path"]:
@@ -319,66 +346,119 @@ class MPC:
             else:
                 path = ""
             if path:
+                self._plan = v
                 z = v if P.ns == 0 else np.concatenate([v, np.zeros(P.ns)])
-                self._plan = z
-                return z, _QR_SOLVED, path, 0.0, c1, t
-        P.step_vectors(dn, hn, w, u_prev)
+                return _Outcome(z, _QR_SOLVED, path, "qr", P, "configured", c1, t)
         lo, hi = P.first_move_bounds(u_prev)
         if np.any(lo > hi):
-            return (*self._recovery(u_prev, lo, hi), None, 0.0)
-        warm = None
-        if self.options["warm_start"] and self.qp.supports_warm_start and self._plan is not None:
-            warm = self._shifted(self._plan)
-        qsol = self.qp.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm, time_limit=time_limit)
-        x = qsol.x
-        if x.shape == (P.nz,):  # non-finite x: violation inf
-            violation = P.violation(x, self.options["limit_tol"], soft=False)
-        else:
-            violation = np.inf
-        if qsol.status is Status.OPTIMAL and violation == 0.0:
-            self._plan = x.copy()
-            return self._plan, qsol, "qp", 0.0, None, qsol.solve_time
-        if qsol.status is Status.OPTIMAL:  # the solver said optimal; the library disagrees
-            qsol = Solution(
-                x=x,
-                status=Status.INACCURATE,
-                raw_status=f"{qsol.raw_status} (verification: limit violation {violation:.3g})",
-                iterations=qsol.iterations,
-                objective=qsol.objective,
-                solve_time=qsol.solve_time,
-            )
-        return (*self._fallback(u_prev, lo, hi, qsol, violation), None, qsol.solve_time)
+            return self._recovery(u_prev, lo, hi)
+        return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0)
 
-    def _shifted(self, z: np.ndarray) -> np.ndarray:
-        """The plan ``z`` shifted by one move (last move: zero increment / held amplitude)."""
-        P, nu = self.problem, self.nu
-        out = z.copy()
-        v = out[: P.nv]
-        v[:-nu] = z[nu : P.nv]
-        v[-nu:] = 0.0 if self.form == "incremental" else z[P.nv - nu : P.nv]
+    def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0) -> _Outcome:
+        """Climb the ladder: each rung's backends in turn; the first verified plan wins.
+
+        A backend's plan is accepted only when :class:`~ofmpc.refine.ActiveSetCheck`
+        refines it on its active set to a point that satisfies the KKT conditions to
+        ``kkt_tol``; the refined plan is applied.  ``time_limit`` bounds the whole step:
+        each solve gets what is left of it.
+        """
+        failures: list[str] = []
+        solve_time = 0.0
+        sol: Solution | None = None
+        for rung in self._rungs:
+            P = rung.problem
+            P.step_vectors(dn, hn, w, u_prev)
+            warm = None
+            for backend in rung.backends:
+                budget = None
+                if time_limit is not None and backend.supports_time_limit:
+                    budget = time_limit - (time.perf_counter() - t0)
+                    if budget <= 0.0:
+                        sol = Solution(x=np.full(P.nz, np.nan), status=Status.TIME_LIMIT,
+                                       raw_status="the step's time budget was spent")
+                        failures.append(f"{backend.name}: budget spent")
+                        break
+                if self.options["warm_start"] and backend.supports_warm_start:
+                    warm = self._warm(P) if warm is None else warm
+                sol = backend.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm,
+                                    time_limit=budget)
+                solve_time += sol.solve_time
+                if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
+                    x = sol.x
+                    if x.shape == (P.nz,) and np.isfinite(x).all():
+                        verdict = rung.check.refine(x, P.g, P.l, P.u)
+                        if verdict.ok:
+                            z = cast(np.ndarray, verdict.z)
+                            self._plan = z[: P.nv].copy()
+                            raw = sol.raw_status
+                            if verdict.changes:
+                                raw += f" (refined: {verdict.changes} active-set corrections)"
+                            accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=raw,
+                                                iterations=sol.iterations,
+                                                solve_time=sol.solve_time)
+                            return _Outcome(z, accepted, "qp", backend.name, P, rung.name,
+                                            None, solve_time, 0.0, verdict)
+                        failures.append(f"{backend.name}: {sol.raw_status}; optimality "
+                                        f"check: {verdict.reason}")
+                        sol = Solution(x=x, status=Status.INACCURATE,
+                                       raw_status=failures[-1], iterations=sol.iterations,
+                                       solve_time=sol.solve_time)
+                        continue
+                    failures.append(f"{backend.name}: {sol.raw_status} (verification: the "
+                                    f"plan is not a finite vector of size {P.nz})")
+                    sol = Solution(x=np.full(P.nz, np.nan), status=Status.INACCURATE,
+                                   raw_status=failures[-1], iterations=sol.iterations,
+                                   solve_time=sol.solve_time)
+                    continue
+                failures.append(f"{backend.name}: {sol.raw_status}")
+            else:
+                continue
+            break  # the budget was spent
+        if sol is None:  # not reached: a constrained controller has a rung with a backend
+            sol = Solution(x=np.zeros(0), status=Status.ERROR, raw_status="no QP backend")
+        if len(failures) > 1:
+            sol = Solution(x=sol.x, status=sol.status, raw_status="; ".join(failures),
+                           iterations=sol.iterations, solve_time=sol.solve_time)
+        return self._fallback(u_prev, lo, hi, sol, solve_time)
+
+    def _warm(self, P: Problem) -> np.ndarray | None:
+        """The warm start for problem ``P``: the last plan shifted, zero slacks."""
+        if self._plan is None:
+            return None
+        z = np.zeros(P.nz)
+        z[: P.nv] = self._shifted(self._plan)
+        return z
+
+    def _shifted(self, v: np.ndarray) -> np.ndarray:
+        """The plan ``v`` shifted by one move (last move: zero increment / held amplitude)."""
+        nu, nv = self.nu, self.problem.nv
+        out = v.copy()
+        out[:-nu] = v[nu:nv]
+        out[-nu:] = 0.0 if self.form == "incremental" else v[nv - nu : nv]
         return out
 
-    def _fallback(self, u_prev, lo, hi, sol, violation: float = 0.0):
+    def _fallback(self, u_prev, lo, hi, sol, solve_time: float) -> _Outcome:
         """The documented fallback: previous plan shifted by one, first move clipped to the
         hard limits; zero increment when there is no previous plan."""
         P, nu = self.problem, self.nu
         if self._plan is not None:
-            z = self._shifted(self._plan)
+            v = self._shifted(self._plan)
         else:
-            z = np.zeros(P.nz)
+            v = np.zeros(P.nv)
             if self.form == "positional":
-                z[: P.nv] = np.tile(u_prev, self.Nu)
-        v = z[: P.nv]
+                v[:] = np.tile(u_prev, self.Nu)
         du0 = v[:nu] if self.form == "incremental" else v[:nu] - u_prev
         du0 = np.clip(du0, lo, hi)
         v[:nu] = du0 if self.form == "incremental" else u_prev + du0
-        self._plan = z  # consecutive fallbacks keep shifting; no warm start from a failure
-        sol = (
-            sol if sol is not None else Solution(x=z, status=Status.ERROR, raw_status="no solution")
-        )
-        return z, sol, "fallback", violation
+        self._plan = v  # consecutive fallbacks keep shifting; no warm start from a failure
+        z = np.concatenate([v, np.zeros(P.ns)])
+        x = sol.x
+        violation = P.violation(x, self.options["limit_tol"], soft=False) if (
+            x.shape == (P.nz,)) else np.inf
+        return _Outcome(z, sol, "fallback", self.qp.name if self.qp else "", P, "", None,
+                        solve_time, violation)
 
-    def _recovery(self, u_prev, lo, hi):
+    def _recovery(self, u_prev, lo, hi) -> _Outcome:
         """Hard limits unreachable this step: move toward the amplitude range at the rate limit."""
         P, nu = self.problem, self.nu
         # Below the range: lo = u_min - u_prev > du_max = hi >= 0 -> move by hi (= du_max);
@@ -395,7 +475,7 @@ class MPC:
             status=Status.INFEASIBLE,
             raw_status="hard limits unreachable from u_{k-1}: recovering at the rate limit",
         )
-        return z, sol, "recovery", 0.0
+        return _Outcome(z, sol, "recovery", "", P, "", None, 0.0)
 
     # -- other verbs ------------------------------------------------------------------------
     def hold(self, y: Any = None) -> np.ndarray:
@@ -467,7 +547,7 @@ class MPC:
             "plan": None if self._plan is None else self._plan.copy(),
             "k": self.k,
             "form": self.form,
-            "shape": (self.predictor.history_size, self.problem.nz),
+            "shape": (self.predictor.history_size, self.problem.nv),
         }
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -476,7 +556,7 @@ class MPC:
         Everything is checked before anything is changed: a rejected state
         (:class:`ConfigurationError`) leaves the controller as it was.
         """
-        expected = (self.predictor.history_size, self.problem.nz)
+        expected = (self.predictor.history_size, self.problem.nv)
         try:
             hist = as_float_array(state["history"], "state['history']")
             plan = state["plan"]
@@ -537,3 +617,17 @@ class MPC:
 
 
 _QR_SOLVED = Solution(x=np.zeros(0), status=Status.OPTIMAL, raw_status="solved")
+
+
+class _Outcome:
+    """How a step's plan was found (internal to :meth:`MPC.step`)."""
+
+    __slots__ = ("z", "solution", "path", "backend", "problem", "rung", "c1", "solve_time",
+                 "violation", "verdict")
+
+    def __init__(self, z: np.ndarray, solution: Solution, path: str, backend: str,
+                 problem: Problem, rung: str, c1: np.ndarray | None, solve_time: float,
+                 violation: float = 0.0, verdict: Any = None) -> None:
+        self.z, self.solution, self.path, self.backend = z, solution, path, backend
+        self.problem, self.rung, self.c1, self.solve_time = problem, rung, c1, solve_time
+        self.violation, self.verdict = violation, verdict

@@ -27,6 +27,31 @@ from .solvers.base import QPData
 from .weights import expand_weight
 
 
+def first_reachable(first_move: np.ndarray, scale: float, y_from: int = 0) -> int:
+    """The first predicted step (from 0) of an output whose limit rows enter the QP.
+
+    ``first_move`` holds the output's response to the first move, one row per predicted
+    step (its rows of ``G`` for ``du_k``).  Rows before it are fixed: a zero response (dead
+    time), then the start of a response that grows faster than linearly, whose value is
+    below 0.4 of the next one.  A ZOH-sampled plant of relative degree ``r`` starts as
+    ``t^r``: ratios ``2^-r`` (1/4, then 4/9 for ``r = 2``; 1/8, 8/27, 27/64 for ``r = 3``),
+    so the rule leaves out ``r - 1`` rows, which the current velocity (acceleration ...)
+    fixes; a relative degree of one (ratio >= 1/2) loses none.  Limits on such rows are
+    what made an exactly penalised limit chase the model error with full moves and turn
+    a mismatched servo loop into a limit cycle; the later rows hold the limit.
+    """
+    g = np.abs(first_move).max(axis=1, initial=0.0)
+    live = np.nonzero(g > 1e-12 * scale)[0]
+    if not live.size:
+        return first_move.shape[0]
+    j = int(live[0])
+    if y_from:  # given by the user (Limits.y_from, 1-based): only the dead time is skipped
+        return max(j, y_from - 1)
+    while j + 1 < g.size and g[j] < 0.4 * g[j + 1]:
+        j += 1
+    return j
+
+
 class Problem:
     """Constant least-squares and QP data of one controller, and its per-step vectors."""
 
@@ -37,6 +62,8 @@ class Problem:
         Qy: Any = 1.0,
         Qu: Any = 0.1,
         limits: Limits | None = None,
+        *,
+        soften: bool = False,
     ) -> None:
         P = predictor
         if isinstance(No, bool) or not isinstance(No, (int, np.integer)) or not 0 <= No < P.N:
@@ -64,6 +91,10 @@ class Problem:
         self.Qy_const = self.Qy_bar @ np.tile(np.eye(ny), (Nw, 1))  # Qy_bar @ tile(w)
         self.b = np.zeros(self.A_v.shape[0])
         self.limits: ResolvedLimits | None = None if limits is None else limits.resolve(nu, ny)
+        #: some output limits are hard rows (the relaxation ladder's first rung)
+        self.hard_outputs = self.limits is not None and bool(self.limits.hard_channels.size)
+        if soften and self.limits is not None:  # the ladder's second rung
+            self.limits = self.limits.softened()
         self._build_limits()
 
     # -- constant limit structure -----------------------------------------------------
@@ -71,9 +102,6 @@ class Problem:
         P, lim, nv = self.predictor, self.limits, self.nv
         Nu, nu, N, ny = P.Nu, P.nu, P.N, P.ny
         inf = np.inf
-        soft = np.zeros(0, dtype=int) if lim is None else lim.soft_channels
-        self.ns = int(soft.size)
-        self.nz = nv + self.ns
         lower = np.kron(np.tril(np.ones((Nu, Nu))), np.eye(nu))  # u_plan = L du + E u_prev
         E = np.tile(np.eye(nu), (Nu, 1))
         first = np.zeros((Nu * nu, nu))
@@ -111,24 +139,45 @@ class Problem:
                 sel = np.nonzero(np.isfinite(du_lo) | np.isfinite(du_hi))[0]
                 row_T, row_O, row_lo, row_hi = diff[sel], -first[sel], du_lo[sel], du_hi[sel]
         self.m_hard = row_T.shape[0]
-        # Soft output rows: G_r v + s_c >= y_min - f_r  and  G_r v - s_c <= y_max - f_r.
+        # Output rows (limits.py): per limited channel c and each predicted step j whose
+        # row of G is not zero (the moves can change it): G_r v + s >= y_min - f_r and
+        # G_r v - s <= y_max - f_r, with one slack per (j, c) when the limit is soft and
+        # none when it is hard.
         G = P.G
-        blocks_C, lo_y, hi_y, f_idx, sign = [], [], [], [], []
+        G_scale = max(1.0, float(np.abs(G).max(initial=0.0)))
         y_min = np.full(ny, -inf) if lim is None else lim.y_min
         y_max = np.full(ny, inf) if lim is None else lim.y_max
-        for c_pos, c in enumerate(soft):
-            idx = np.arange(N) * ny + c
+        hard = np.zeros(ny, dtype=bool) if lim is None else lim.y_hard
+        channels = np.zeros(0, dtype=int) if lim is None else lim.y_channels
+        reach, soft_rows = {}, []
+        y_from = 0 if lim is None else lim.y_from
+        for c in channels:
+            idx = np.arange(first_reachable(G[c::ny, :nu], G_scale, y_from), N) * ny + c
+            reach[c] = idx
+            if not hard[c]:
+                soft_rows.append(idx)
+        #: flat prediction index (j * ny + c, j from 0) of each slack
+        self.slack_rows = np.concatenate(soft_rows) if soft_rows else np.zeros(0, dtype=int)
+        self.ns = int(self.slack_rows.size)
+        self.nz = nv + self.ns
+        blocks_C, lo_y, hi_y, f_idx = [], [], [], []
+        first_slack = nv
+        for c in channels:
+            idx = reach[c]
             for bound, s in ((y_min[c], 1.0), (y_max[c], -1.0)):
-                if not np.isfinite(bound):
+                if not np.isfinite(bound) or not idx.size:
                     continue
-                rows = np.zeros((N, self.nz))
+                rows = np.zeros((idx.size, self.nz))
                 rows[:, :nv] = G[idx]
-                rows[:, nv + c_pos] = s
+                if not hard[c]:
+                    rows[:, first_slack : first_slack + idx.size] = s * np.eye(idx.size)
                 blocks_C.append(rows)
-                lo_y.append(np.full(N, bound if s > 0 else -inf))
-                hi_y.append(np.full(N, bound if s < 0 else inf))
+                lo_y.append(np.full(idx.size, bound if s > 0 else -inf))
+                hi_y.append(np.full(idx.size, bound if s < 0 else inf))
                 f_idx.append(idx)
-                sign.append(np.full(N, s))
+            if not hard[c]:
+                first_slack += idx.size
+        self.soft_weight = 0.0 if lim is None else lim.soft_weight
         C_hard = np.hstack([row_T, np.zeros((self.m_hard, self.ns))])
         self.C = np.vstack([C_hard] + blocks_C) if blocks_C else C_hard
         self.row_O = row_O
@@ -142,7 +191,7 @@ class Problem:
         self.H[nv:, nv:] = np.eye(self.ns)
         self.H = 0.5 * (self.H + self.H.T)
         self.g = np.zeros(self.nz)
-        self.g[nv:] = 0.0 if lim is None else lim.soft_weight
+        self.g[nv:] = 0.5 * self.soft_weight  # the QP's 1/2: J/2 = ... + (w/2) s + s^2/2
         # one buffer for the row bounds (l and u are views): the verification gathers both
         m = self.C.shape[0]
         self._lu = np.concatenate([self.l0, self.u0])
@@ -313,13 +362,38 @@ class Problem:
         return max(worst, 0.0)
 
     def first_move_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds on the first increment ``du_k`` implied by the hard limits at ``u_prev``."""
+        """Bounds on the first increment ``du_k`` implied by the hard limits at ``u_prev``.
+
+        An input beyond its range by no more than rounding (``1e-12`` relative) counts as
+        at the bound: the bounds then meet at the hold (``lo = hi``) instead of crossing,
+        so a step resting on ``u_max`` with ``du_min = 0`` is not a recovery.
+        """
         lim, nu = self.limits, self.predictor.nu
         if lim is None:
             return np.full(nu, -np.inf), np.full(nu, np.inf)
         lo = np.maximum(lim.du_min, lim.u_min - u_prev)
         hi = np.minimum(lim.du_max, lim.u_max - u_prev)
+        cross = lo > hi
+        if cross.any():
+            rounding = 1e-12 * np.maximum(1.0, np.abs(u_prev))
+            near = cross & (lo - hi <= rounding)
+            if near.any():
+                mid = np.where(lim.du_min > hi, lim.du_min, np.minimum(lim.du_max, lo))
+                lo, hi = np.where(near, mid, lo), np.where(near, mid, hi)
         return lo, hi
+
+    def project(self, du0: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The first increment clipped to this step's hard bounds, exactly.
+
+        A verified plan meets the limits to a tolerance; the applied increment is clipped
+        to ``[max(du_min, u_min - u_prev), min(du_max, u_max - u_prev)]``, so ``du`` meets
+        its limits exactly and ``u_k = u_{k-1} + du_k`` (eq. (32), kept bit for bit) meets
+        the amplitude limits to the rounding of that one addition.
+        """
+        if self.limits is None:
+            return du0
+        lo, hi = self.first_move_bounds(u_prev)
+        return np.minimum(np.maximum(du0, lo), hi)
 
     def cost(self, z: np.ndarray, b: np.ndarray) -> float:
         """MPC cost ``||A_v v - b||^2`` plus the soft-limit penalty (eq. (25))."""
@@ -327,5 +401,5 @@ class Problem:
         J = float(r @ r)
         if self.ns:
             s = z[self.nv :]
-            J += float(s @ s + self.g[self.nv :] @ s)
+            J += float(s @ s + self.soft_weight * s.sum())
         return J

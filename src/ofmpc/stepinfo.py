@@ -73,7 +73,15 @@ class StepInfo:
     iterations, solve_time, step_time
         Solver iterations; seconds spent in the solver and in the whole ``step``.
     violation
-        Largest hard-limit violation found by the verification of a QP plan (0 if none).
+        Largest hard-limit violation of the rejected solver point on a fallback (0 if none).
+    rung
+        The rung of the relaxation ladder that gave the plan: ``"configured"`` (the limits
+        as configured; also on the fast and unconstrained paths), ``"softened"`` (hard
+        output limits could not be met and were relaxed to soft ones), ``""`` (fallback,
+        recovery, hold).
+    verdict
+        The optimality check of a QP plan (:class:`~ofmpc.refine.Verdict`: KKT residuals,
+        active-set corrections); None on the other paths.
     y_pred
         Predicted outputs ``y_{k+1} .. y_{k+N}`` under ``plan``, shape ``(N, ny)``
         (computed on first access).
@@ -105,6 +113,8 @@ class StepInfo:
         "_c1",
         "_limit_tol",
         "_cache",
+        "rung",
+        "verdict",
     )
 
     def __init__(
@@ -126,6 +136,8 @@ class StepInfo:
         preview: np.ndarray | None,
         c1: np.ndarray | None = None,
         limit_tol: float = 1e-6,
+        rung: str = "",
+        verdict: Any = None,
     ) -> None:
         self.k, self.u, self.du, self.z = k, u, du, z
         self.status, self.raw_status, self.path, self.backend = status, raw_status, path, backend
@@ -135,6 +147,7 @@ class StepInfo:
         # weighted reference preview when one was given instead
         self._problem, self._d, self._preview, self._c1 = problem, d, preview, c1
         self._limit_tol = limit_tol
+        self.rung, self.verdict = rung, verdict
         self._cache: dict[str, Any] = {}
 
     @property
@@ -144,7 +157,13 @@ class StepInfo:
 
     @property
     def slack(self) -> np.ndarray:
-        return self.z[self._problem.nv :]
+        """Output-limit slacks, shape ``(N, ny)``: ``s_{j,c}`` at row ``j - 1`` (zero where
+        the output has no soft limit or the row is not in the QP)."""
+        P = self._problem
+        pred = P.predictor
+        s = np.zeros(pred.N * pred.ny)
+        s[P.slack_rows] = self.z[P.nv :]
+        return s.reshape(pred.N, pred.ny)
 
     @property
     def history(self) -> np.ndarray:
@@ -206,7 +225,7 @@ class StepInfo:
             du, u = v, u_prev + np.cumsum(v, axis=0)
         else:
             du, u = np.diff(np.vstack([u_prev, v]), axis=0), v
-        y = self.y_pred if P.ns else None  # P.ns: outputs with a soft limit
+        y = self.y_pred if lim.y_channels.size else None
         found = []
         for signal, values, lo, hi, first in (
             ("du", du, lim.du_min, lim.du_max, 0),

@@ -123,10 +123,16 @@ def test_the_fault_scenario_has_active_limits():
 
 @needs_qp
 def test_unconstrained_equivalence_catches_a_doubled_hessian():
+    """Without limits the active set is empty: the optimality check computes the exact
+    optimum itself, so a backend with a doubled Hessian is corrected (not merely caught),
+    and the equivalence holds; the harness still catches it when the check is bypassed
+    through the solver layer, as a user of ofmpc.solvers alone would see it."""
     mpc = MPC(MODEL, **TUNING)
     inv.assert_unconstrained_equivalence(mpc, [QP], PLANT, 30)
-    with pytest.raises(AssertionError, match="unconstrained equivalence of 'doubled-hessian'"):
-        inv.assert_unconstrained_equivalence(mpc, [DoubledHessian(inner=QP)], PLANT, 30)
+    inv.assert_unconstrained_equivalence(mpc, [DoubledHessian(inner=QP)], PLANT, 30)
+    twin = MPC(MODEL, **TUNING, solver=DoubledHessian(inner=QP), fast_path=False)
+    twin.step(0.0, 1.0)
+    assert twin.last.path == "qp" and twin.last.verdict.moved > 0.1
 
 
 @needs_qp
@@ -141,17 +147,28 @@ def test_backend_agreement_catches_a_backend_that_ignores_a_limit(drop):
 @pytest.mark.parametrize(
     "drop, limits, options, match",
     [
-        ("rows", HARD, {}, "fell back"),  # the controller's own check rejects the plan
-        ("bounds", HARD, {}, "fell back"),
-        ("rows", LIMITS, {}, "soft output limit broken"),  # the soft rows go first
-        ("soft", LIMITS, {}, "soft output limit broken"),  # not checked by the controller
-        ("rows", HARD, {"limit_tol": 1e3}, "hard limit broken"),  # a controller letting it by
+        # the controller's optimality check (refine.py) corrects a plan whose active set
+        # is one or two rows off: the loop stays right and the correction is recorded
+        ("rows", HARD, {}, None),
+        ("bounds", HARD, {}, "fell back"),  # the controller's own check rejects the plan
+        ("rows", LIMITS, {}, "fell back"),
+        ("soft", LIMITS, {}, "fell back"),
+        ("rows", HARD, {"limit_tol": 1e3}, None),  # corrected whatever the tolerance
     ],
 )
 def test_limits_invariant_catches_a_backend_that_ignores_a_limit(drop, limits, options, match):
     good = MPC(MODEL, **TUNING, limits=limits, solver=QP, **options)
     inv.assert_limits_respected(good, PLANT, 60, reference=1.0)
     bad = MPC(MODEL, **TUNING, limits=limits, solver=DropsRows(inner=QP, drop=drop), **options)
+    if match is None:
+        from ofmpc.testing._runs import run
+
+        inv.assert_limits_respected(bad, PLANT, 60, reference=1.0)
+        bad.reset()
+        _, records = run(bad, PLANT, 60, reference=np.ones((60, 1)))
+        moved = [r.info.verdict.moved for r in records if r.info.verdict is not None]
+        assert moved and max(moved) > 1e-3  # the solver's points were wrong, and corrected
+        return
     with pytest.raises(AssertionError, match=match):
         inv.assert_limits_respected(bad, PLANT, 60, reference=1.0)
 

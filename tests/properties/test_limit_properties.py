@@ -163,6 +163,6 @@ def test_the_harness_objective_is_the_controllers(s, backend):
             continue
         L, res = _tracking(mpc, r.info.history, r.info.reference)
         e = L @ r.info.plan.ravel() - res
-        slack = r.info.slack
+        slack = r.info.slack.ravel()
         J = float(e @ e + slack @ slack + weight * slack.sum())
         assert abs(J - r.info.cost) <= 1e-9 * max(1.0, abs(r.info.cost)), (J, r.info.cost)

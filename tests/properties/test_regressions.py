@@ -43,13 +43,20 @@ def _backend(name: str, reason: str | None = None):
     ]
 
 
+def _fixed(name: str):
+    """A regression that was a strict xfail until the optimality check (refine.py) and the
+    per-step slacks of the soft output limits: it must keep passing."""
+    available = name in ofmpc.available_backends(include_qpsolvers=True)
+    return [pytest.mark.skipif(not available, reason=f"backend {name!r} not available")]
+
+
 def _first_steps(solver: str, model, steps: int, reference: float, **tuning):
     mpc = ofmpc.MPC(model, solver=solver, fast_path=False, **tuning)
     traj = ofmpc.simulate(mpc, model, steps, reference=reference)
     return list(traj.path), list(traj.status)
 
 
-@pytest.mark.parametrize("solver", [pytest.param(name, marks=_backend(name)) for name in ("osqp",)])
+@pytest.mark.parametrize("solver", [pytest.param(name, marks=_fixed(name)) for name in ("osqp",)])
 def test_osqp_solves_a_five_variable_soft_limited_qp(solver):
     """The first step of a two-tap FIR plant with every kind of limit: DAQP solves it in 3
     iterations, Clarabel in 9, ProxSuite in 13; OSQP stops at its 10000-iteration limit
@@ -61,7 +68,7 @@ def test_osqp_solves_a_five_variable_soft_limited_qp(solver):
 
 
 @pytest.mark.parametrize(
-    "solver", [pytest.param(name, marks=_backend(name)) for name in ("qpsolvers:osqp",)]
+    "solver", [pytest.param(name, marks=_fixed(name)) for name in ("qpsolvers:osqp",)]
 )
 def test_qpsolvers_osqp_solves_a_first_order_step(solver):
     """Step 1 of a first-order loop with soft output limits: 'osqp: not found'."""
@@ -84,7 +91,7 @@ def test_qpsolvers_proxqp_solves_the_trivial_qp(solver):
 
 
 @pytest.mark.parametrize(
-    "solver", [pytest.param(name, marks=_backend(name)) for name in ("proxsuite",)]
+    "solver", [pytest.param(name, marks=_fixed(name)) for name in ("proxsuite",)]
 )
 def test_proxsuite_solves_a_degenerate_over_actuated_step(solver):
     """test_limits_over_actuated (dev profile): from step ~59 on the loop rests near the
@@ -133,7 +140,7 @@ def test_proxsuite_solves_a_degenerate_over_actuated_step(solver):
 
 
 @pytest.mark.parametrize(
-    "solver", [pytest.param(name, marks=_backend(name)) for name in ("proxsuite",)]
+    "solver", [pytest.param(name, marks=_fixed(name)) for name in ("proxsuite",)]
 )
 def test_proxsuite_defaults_do_not_stall_the_loop(solver):
     """A 2 x 2 loop (test_hard_limits_always_soft_limits_whenever_feasible): with its
@@ -215,21 +222,23 @@ def test_a_deep_copied_proxsuite_controller_still_solves(solver):
 
 # -- limitations of the formulation the properties found (not backend faults) -------------
 @pytest.mark.skipif(not ofmpc.solvers.default_qp_backend(), reason="needs a QP backend")
-@pytest.mark.xfail(strict=True, reason="soft output limits: one slack per channel can lock")
+@pytest.mark.skipif(not ofmpc.solvers.default_qp_backend(), reason="needs a QP backend")
 def test_soft_output_limits_do_not_lock_the_loop_at_an_offset():
     """test_offset_free_whenever_the_limits_allow_the_steady_state (dev profile, then
     shrunk by hand): a plant with poles -0.81, -0.75, -0.5, N = 2, Nu = 1 and soft limits
-    |y| <= 0.5 locks at y = 2.83 with w = 0 -- an offset, and a standing violation.  Any move
-    lowers one predicted output and raises the other, so the largest violation, the one
-    the single slack per channel pays for (soft_weight 1e4), only grows: du = 0 is the
-    exact optimum (DAQP, Clarabel and OSQP agree).  A slack per channel *and* horizon step
-    (penalising the sum of the violations) would make the move down worth it."""
+    |y| <= 0.5 locked at y = 2.83 with w = 0 -- an offset, and a standing violation -- when
+    one slack per channel paid for the largest violation over the horizon: any move lowers
+    one predicted output and raises the other, so that maximum only grew and du = 0 was
+    the exact optimum.  With one slack per output and predicted step (limits.py) the sum
+    of the violations is penalised, the move down is worth it, and the loop converges at
+    its closed-loop rate (|e| 2e-5 after 100 steps, 2e-10 after 200, 1e-15 after 300)."""
     model = ofmpc.ARXModel(a=[2.0625, 1.390625, 0.3046875], b=[1.5859375] * 3, dt=0.1)
     mpc = ofmpc.MPC(model, N=2, Nu=1, Qy=1.0, Qu=2.0, limits=ofmpc.Limits(y_min=-0.5, y_max=0.5))
-    d_in = np.zeros((60, 1))
+    d_in = np.zeros((300, 1))
     d_in[1:] = 0.25
-    traj = ofmpc.simulate(mpc, model, 60, reference=0.0, input_disturbance=d_in)
-    assert abs(traj.e[-1, 0]) < 1e-6, traj.y_true[-1]
+    traj = ofmpc.simulate(mpc, model, 300, reference=0.0, input_disturbance=d_in)
+    assert np.abs(traj.e[-20:, 0]).max() < 1e-12, traj.y_true[-1]
+    assert np.all(traj.path[100:] == "fast")  # off the limits: settled, unconstrained
 
 
 @pytest.mark.skipif(not ofmpc.solvers.default_qp_backend(), reason="needs a QP backend")

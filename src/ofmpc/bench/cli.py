@@ -23,7 +23,7 @@ examples:
   ofmpc bench --peers benchmarks/peers          also qpmpc, python-control, CVXPY
   ofmpc bench report run.json --plot run.png
 settings: KEY=VALUE[,KEY=VALUE...] is one variant (repeat --settings for several;
-  'default' is the empty one); keys fast_path, warm_start, explicit_gain, limit_tol,
+  'default' is the empty one); keys fast_path, warm_start, explicit_gain, limit_tol, kkt_tol,
   time_limit go to ofmpc.MPC, the others to the solver; 'osqp.eps_abs=1e-6' applies to
   the osqp backend only.
 """

@@ -33,7 +33,9 @@ from . import floor
 from .scenarios import Scenario
 
 #: Settings keys that are options of :class:`~ofmpc.MPC`; every other key is a solver option.
-MPC_OPTIONS = frozenset({"fast_path", "warm_start", "limit_tol", "time_limit", "explicit_gain"})
+MPC_OPTIONS = frozenset(
+    {"fast_path", "warm_start", "limit_tol", "time_limit", "explicit_gain", "kkt_tol"}
+)
 #: Backends benchmarked by default besides the native ones (rebuild-per-call baselines).
 DEFAULT_QPSOLVERS = ("qpsolvers:daqp", "qpsolvers:osqp")
 
@@ -256,7 +258,7 @@ def limits_metrics(row: RowResult, lim: Any, u: np.ndarray, y: np.ndarray) -> No
         float(np.max(u - lim.u_max, initial=0.0)),
     )
     row.violation = max(row.violation, worst)
-    if lim.soft_channels.size:
+    if lim.y_channels.size:
         exc = max(
             float(np.max(lim.y_min - y, initial=0.0)), float(np.max(y - lim.y_max, initial=0.0))
         )

@@ -9,7 +9,13 @@ import numpy as np
 
 from ..limits import ResolvedLimits
 from ._comparisons import active_steps
-from ._limits import first_excess, planned_moves, soft_limit_excuse, steady_state_allowed
+from ._limits import (
+    first_excess,
+    planned_moves,
+    soft_limit_excuse,
+    steady_state_allowed,
+    within_limited_rows,
+)
 from ._report import BAD_PATHS as _BAD_PATHS
 from ._report import Report
 from ._report import fmt as _fmt
@@ -93,8 +99,9 @@ def assert_limits_respected(
                 raise AssertionError(
                     f"hard limit broken at {where}: planned {name}{msg}{_step_context(r)}"
                 )
-        if lim.soft_channels.size:
-            msg = first_excess(info.y_pred, lim.y_min, lim.y_max, soft_tol)
+        if lim.y_channels.size:
+            y_lim = within_limited_rows(mpc, info.y_pred, lim)
+            msg = first_excess(y_lim, lim.y_min, lim.y_max, soft_tol)
             if msg:
                 excused, why = soft_limit_excuse(mpc, info, r.u_prev, lim)
                 if not excused:

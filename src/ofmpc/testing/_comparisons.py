@@ -72,7 +72,7 @@ def _compare(
                 f"reference plan = {_fmt(ri.plan)}"
             )
         # plans and slacks (a reference without soft limits has zero slacks)
-        s_ref, s_got = ri.slack, gi.slack
+        s_ref, s_got = ri.slack.ravel(), gi.slack.ravel()
         if s_ref.size != s_got.size:
             s_ref = np.zeros(s_got.size)
         z_ref = np.concatenate([ri.plan.ravel(), s_ref])

@@ -13,6 +13,35 @@ import numpy as np
 from scipy.optimize import linprog, minimize
 
 from ..limits import ResolvedLimits
+from ..problem import first_reachable
+
+
+def limited_rows(mpc: Any) -> np.ndarray:
+    """``(N, ny)`` mask of the predictions an output limit applies to: per limited output,
+    the steps from :func:`ofmpc.problem.first_reachable` on (the documented rule: dead time
+    and the relative-degree start of the response are left out)."""
+    pred = mpc.predictor
+    G = np.asarray(pred.G)
+    ny, nu = pred.ny, pred.nu
+    scale = max(1.0, float(np.abs(G).max(initial=0.0)))
+    y_from = mpc.problem.limits.y_from if mpc.problem.limits is not None else 0
+    mask = np.zeros((pred.N, ny), dtype=bool)
+    for c in range(ny):
+        mask[first_reachable(G[c::ny, :nu], scale, y_from):, c] = True
+    return mask
+
+
+def output_excess(mpc: Any, y: np.ndarray, lim: ResolvedLimits) -> np.ndarray:
+    """``(N, ny)`` excess of the predictions ``y`` over the output limits, on the limited
+    rows (zero elsewhere)."""
+    exc = np.maximum(np.maximum(lim.y_min - y, y - lim.y_max), 0.0)
+    return np.where(limited_rows(mpc), exc, 0.0)
+
+
+def within_limited_rows(mpc: Any, y: np.ndarray, lim: ResolvedLimits) -> np.ndarray:
+    """``y`` with the rows no limit applies to moved inside the limits (for
+    :func:`first_excess`)."""
+    return np.where(limited_rows(mpc), y, np.clip(y, lim.y_min, lim.y_max))
 
 
 def planned_moves(plan: np.ndarray, u_prev: np.ndarray, form: str) -> tuple[np.ndarray, np.ndarray]:
@@ -76,8 +105,11 @@ def _constraints(mpc: Any, history: np.ndarray, u_prev: np.ndarray, lim: Resolve
     else:
         box_lo, box_hi = u_lo, u_hi
         A, b = _rows(diff, -first, du_lo, du_hi)
+    mask = limited_rows(mpc).ravel()
+    inf = np.full(mask.size, np.inf)
     Ay, by = _rows(
-        np.asarray(pred.G), pred.M @ history, np.tile(lim.y_min, N), np.tile(lim.y_max, N)
+        np.asarray(pred.G), pred.M @ history, np.where(mask, np.tile(lim.y_min, N), -inf),
+        np.where(mask, np.tile(lim.y_max, N), inf),
     )
     A, b = A + Ay, b + by
     bounds = [
@@ -141,8 +173,7 @@ def soft_limit_excuse(
     J_h = J(v_h)
     v = np.asarray(info.plan, dtype=float).ravel()
     y = np.asarray(info.y_pred, dtype=float)
-    excess = np.maximum(np.maximum(lim.y_min - y, y - lim.y_max), 0.0).max(axis=0)
-    s = excess[lim.soft_channels]
+    s = output_excess(mpc, y, lim).ravel()
     J_plan = J(v) + float(s @ s + lim.soft_weight * s.sum())
     why = (
         f"penalised objective of the plan {J_plan!r}, best plan within every limit "

@@ -1,0 +1,214 @@
+"""Optimality of a QP plan, verified: refine on the active set, then check the KKT conditions.
+
+A solver's status is not proof (``shared/SOLVERS.md``): OSQP's first moves were up to
+1e-4 off the optimum along flat directions while it reported "solved", SCS through
+qpsolvers 1e-1.  A plan is therefore accepted only after this check:
+
+1. the rows the solver's point meets within ``active_tol`` (relative to
+   ``max(1, |bound|)``) form a guess of the active set ``A``;
+2. the equality-constrained problem on ``A`` is solved exactly with the factor the
+   controller already has (``H = L L^T`` with ``L = blkdiag(R1^T, I)``, ``R1`` of the QR
+   of eq. (31)): with ``Y = L^{-1} C_A^T`` (columns of a matrix built at set-up),
+   ``(Y^T Y) lambda = -(d + Y^T L^{-1} g)`` and ``L^T z = -(L^{-1} g + Y lambda)``;
+3. the refined ``z`` must meet every row within ``tol`` (primal feasibility) and each
+   multiplier must have the sign of its side (dual feasibility: ``lambda >= 0`` at an
+   upper bound, ``<= 0`` at a lower one, free at an equality row); the stationarity
+   residual ``||H z + g + C_A^T lambda||_inf`` is computed with the QP's own ``H`` and must
+   be within ``tol`` of the gradient's scale; complementarity holds by construction
+   (inactive rows have ``lambda = 0``, active rows are met exactly);
+4. a degenerate active set (dependent rows, as when a rate limit and an amplitude
+   limit meet at the same move) has many multipliers: the non-negative least squares
+   (NNLS) on the active columns looks for one of the right signs before any row leaves;
+5. when 3-4 fail, the active set is corrected (violated rows enter; when none is, the
+   row with the most wrong-signed multiplier leaves) and 2-4 are repeated, at most
+   ``max_changes`` times; a plan that still fails is rejected.
+
+An accepted plan is then the QP's optimum to rounding, whatever the solver's accuracy.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+from scipy.linalg.lapack import dtrtrs
+
+__all__ = ["ActiveSetCheck", "Verdict"]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of :meth:`ActiveSetCheck.refine`.
+
+    Attributes
+    ----------
+    z
+        The refined plan (None when rejected).
+    ok
+        The refined plan satisfies the KKT conditions to the tolerance.
+    reason
+        Why it was rejected (``""`` when accepted).
+    primal, dual, stationarity
+        The largest relative primal violation, wrong-sign multiplier and stationarity
+        residual of the last candidate.
+    changes
+        Active-set corrections needed (0: the solver's own active set was right).
+    active
+        Number of active rows of the accepted plan.
+    moved
+        ``max|z - x|`` relative to ``max(1, max|z|)``: how far the solver's point was from
+        the verified optimum (0 for an exact solver; large for a wrong point whose active
+        set happened to be right, which the check then corrects).
+    """
+
+    z: np.ndarray | None
+    ok: bool
+    reason: str
+    primal: float
+    dual: float
+    stationarity: float
+    changes: int
+    active: int
+    moved: float = float("nan")
+
+
+class ActiveSetCheck:
+    """The optimality check of the QP ``min 1/2 z^T H z + g^T z, lo <= C z <= hi, lb <= z <= ub``.
+
+    Parameters
+    ----------
+    H, C, lb, ub
+        The constant QP data (``lb, ub`` constant: the box of the problem).
+    L
+        A lower-triangular factor with ``H = L L^T`` (to rounding).
+    tol
+        Relative tolerance of the KKT conditions of the refined plan.
+    active_tol
+        Relative distance to a bound within which a row of the solver's point counts
+        as active.
+    max_changes
+        Active-set corrections tried before the plan is rejected.
+    """
+
+    def __init__(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                 L: np.ndarray, tol: float = 1e-9, active_tol: float = 1e-6,
+                 max_changes: int = 2) -> None:
+        nz = H.shape[0]
+        box = np.nonzero(np.isfinite(lb) | np.isfinite(ub))[0]
+        self.H = H
+        self.rows = np.ascontiguousarray(np.vstack([np.eye(nz)[box], C]))
+        self.nb = box.size
+        self._lb, self._ub = lb[box], ub[box]
+        self.L = np.asfortranarray(L)
+        self.W = np.ascontiguousarray(
+            scipy.linalg.solve_triangular(L, self.rows.T, lower=True))  # L^{-1} C^T
+        self.tol, self.active_tol, self.max_changes = tol, active_tol, max_changes
+
+    def bounds(self, l: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """This step's bounds of every row (box rows first)."""
+        return np.concatenate([self._lb, l]), np.concatenate([self._ub, u])
+
+    def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray) -> Verdict:
+        """Refine the solver's point ``x`` on its active set and verify the KKT conditions."""
+        lo, hi = self.bounds(l, u)
+        slo, shi = np.maximum(1.0, np.abs(lo)), np.maximum(1.0, np.abs(hi))
+        slo[~np.isfinite(slo)] = 1.0
+        shi[~np.isfinite(shi)] = 1.0
+        r = self.rows @ x
+        at_hi = hi - r <= self.active_tol * shi
+        at_lo = r - lo <= self.active_tol * slo
+        equal = lo == hi
+        # side: +1 upper bound active, -1 lower, 2 equality (free sign), 0 inactive
+        side = np.where(equal, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
+        t, info = dtrtrs(self.L, g, lower=1)
+        if info != 0:
+            return Verdict(None, False, "singular factor", np.inf, np.inf, np.inf, 0, 0)
+        gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
+        last = (np.inf, np.inf, np.inf)
+        for changes in range(self.max_changes + 1):
+            A = np.nonzero(side)[0]
+            z, lam = self._solve(t, A, side[A], lo, hi)
+            if z is None:
+                return Verdict(None, False, "the active set's system is singular", *last,
+                               changes, A.size)
+            rz = self.rows @ z
+            v_hi = (rz - hi) / shi
+            v_lo = (lo - rz) / slo
+            primal = max(float(v_hi.max(initial=0.0)), float(v_lo.max(initial=0.0)), 0.0)
+            sA = side[A]
+            wrong = np.where(sA == 1, -lam, np.where(sA == -1, lam, 0.0)) / gscale
+            dual = max(float(wrong.max(initial=0.0)), 0.0)
+            if primal <= self.tol and dual > self.tol:
+                # a degenerate active set (dependent rows) has many multipliers: look
+                # for one of the right signs at this z before giving a row up
+                lam_nn = self._signed_multipliers(z, g, A, sA)
+                if lam_nn is not None:
+                    lam, dual = lam_nn, 0.0
+            grad = self.H @ z + g + self.rows[A].T @ lam
+            stat = float(np.abs(grad).max(initial=0.0)) / max(
+                gscale, float(np.abs(self.H @ z).max(initial=0.0)))
+            last = (primal, dual, stat)
+            if primal <= self.tol and dual <= self.tol:
+                if stat > self.tol:
+                    return Verdict(None, False, f"stationarity residual {stat:.3g}", *last,
+                                   changes, A.size)
+                moved = float(np.abs(z - x).max(initial=0.0)) / max(
+                    1.0, float(np.abs(z).max(initial=0.0)))
+                return Verdict(z, True, "", *last, changes, A.size, moved)
+            # correct the active set: violated rows enter; when none is, the row with the
+            # most wrong-signed multiplier leaves
+            enter_hi = (v_hi > self.tol) & (side != 2)
+            enter_lo = (v_lo > self.tol) & (side != 2)
+            if enter_hi.any() or enter_lo.any():
+                side[enter_hi] = 1
+                side[enter_lo] = -1
+            else:
+                side[A[int(np.argmax(wrong))]] = 0
+        return Verdict(None, False,
+                       f"no verified optimum after {self.max_changes} active-set corrections "
+                       f"(primal {last[0]:.3g}, dual {last[1]:.3g})", *last,
+                       self.max_changes, int(np.count_nonzero(side)))
+
+    def _signed_multipliers(self, z: np.ndarray, g: np.ndarray, A: np.ndarray,
+                            sA: np.ndarray) -> np.ndarray | None:
+        """Multipliers of the right signs that make ``z`` stationary (NNLS), or None."""
+        cols = self.rows[A].T * np.where(sA == -1, -1.0, 1.0)
+        free = np.nonzero(sA == 2)[0]
+        M = np.hstack([cols, -cols[:, free]]) if free.size else cols
+        target = -(self.H @ z + g)
+        mu, _ = scipy.optimize.nnls(M, target)
+        lam = mu[: A.size] * np.where(sA == -1, -1.0, 1.0)
+        if free.size:
+            lam[free] -= mu[A.size :]
+        resid = float(np.abs(M @ mu - target).max(initial=0.0))
+        scale = max(1.0, float(np.abs(g).max(initial=0.0)), float(np.abs(target).max()))
+        return lam if resid <= self.tol * scale else None
+
+    def _solve(self, t: np.ndarray, A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
+               hi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """The equality-constrained optimum on the rows ``A`` and its multipliers."""
+        if A.size:
+            Y = self.W[:, A]
+            d = np.where(sA == -1, lo[A], hi[A])
+            S = Y.T @ Y
+            rhs = -(d + Y.T @ t)
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+                    lam = scipy.linalg.solve(S, rhs, assume_a="pos", check_finite=False)
+            except (np.linalg.LinAlgError, scipy.linalg.LinAlgError):
+                lam = np.linalg.lstsq(S, rhs, rcond=None)[0]  # dependent rows (degenerate)
+            if not np.isfinite(lam).all() or np.abs(S @ lam - rhs).max() > 1e-8 * max(
+                    1.0, float(np.abs(rhs).max())):
+                lam = np.linalg.lstsq(S, rhs, rcond=None)[0]
+            rhs_z = t + Y @ lam
+        else:
+            lam = np.zeros(0)
+            rhs_z = t.copy()
+        z, info = dtrtrs(self.L, rhs_z, lower=1, trans=1)
+        if info != 0 or not np.isfinite(z).all():
+            return None, lam
+        return -z, lam
