@@ -95,7 +95,7 @@ class ActiveSetCheck:
 
     def __init__(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                  L: np.ndarray, tol: float = 1e-9, active_tol: float = 1e-6,
-                 max_changes: int = 2) -> None:
+                 max_changes: int = 4) -> None:
         nz = H.shape[0]
         box = np.nonzero(np.isfinite(lb) | np.isfinite(ub))[0]
         self.H = H
