@@ -208,3 +208,19 @@ def test_limits_are_checked_when_they_are_made():
         Limits(y_max=1.0, y_from=0).resolve(1, 1)
     with pytest.raises(ofmpc.exceptions.ConfigurationError, match=r"^limits\.y_hard"):
         Limits(y_max=1.0, y_hard=[True]).resolve(1, 2)
+
+
+@needs_daqp
+def test_review_warns_of_a_limit_in_the_transient_and_of_an_inexact_soft_weight():
+    r = servo("daqp").review(1.0)
+    assert r["output_limits_transient"].severity == "warning"
+    bound = r["soft_weight"].value
+    assert r["soft_weight"].severity == "info" and 0.0 < bound < 1e4
+    # below the bound the penalty is not exact: the loop violates the limit more
+    low = servo("daqp", soft_weight=0.1 * bound)
+    assert low.review(1.0)["soft_weight"].severity == "warning"
+    y_low = simulate(low, SERVO, 300, reference=1.0).y_true.max()
+    y_exact = simulate(servo("daqp"), SERVO, 300, reference=1.0).y_true.max()
+    assert y_low > y_exact + 1e-3
+    clear = MPC(SERVO, N=30, Nu=10, Qu=0.05, limits=Limits(y_max=3.0), solver="daqp")
+    assert clear.review(1.0)["output_limits_transient"].severity == "info"

@@ -23,7 +23,8 @@ import scipy.linalg
 from scipy.linalg.lapack import dtrtrs
 
 from ._runtime import FINITE_MESSAGE, reference, signal
-from ._setup import checked_options, make_qp_backends, time_limit_option, twin as _twin
+from ._setup import checked_options, make_qp_backends, time_limit_option
+from ._setup import twin as _twin
 from ._validation import all_bounded, as_float_array, bounded_scalar
 from .exceptions import (
     ConfigurationError,

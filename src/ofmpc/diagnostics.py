@@ -501,7 +501,93 @@ _CHECKS = (
     ("control_horizon_vs_dead_time", _control_horizon),
     ("time_budget", _time_budget),
 )
+def _nominal_transient(c: _Context) -> tuple[np.ndarray, float] | None:
+    """The nominal transient from rest to ``w`` with the output limits made hard (the
+    model as plant, ``3 N`` steps): the outputs and the largest multiplier of an output
+    row, in the units of ``J`` (the QP's are ``J/2``).  None when it cannot run."""
+    from dataclasses import replace
+
+    from .controller import MPC
+    from .limits import Limits
+    from .plants import as_plant
+
+    mpc, w = c.mpc, c.w
+    if w is None or not isinstance(mpc.limits, Limits) or not c.lim.y_channels.size:
+        return None
+    P = mpc.problem
+    try:
+        twin = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar, form=mpc.form,
+                   limits=replace(mpc.limits, y_hard=True))
+    except Exception:  # noqa: BLE001 - a review never fails because of its own probe
+        return None
+    plant = as_plant(mpc.model)
+    plant.reset(np.zeros(mpc.nu))
+    worst, ys = 0.0, []
+    for _ in range(3 * mpc.N):
+        y = plant.output()
+        ys.append(y)
+        u = twin.step(y, w)
+        v = twin.last.verdict if twin.last is not None else None
+        if v is not None and v.rows is not None and twin.last.rung == "configured":
+            on_y = v.rows >= twin.problem.m_hard  # C's rows: inputs first, then outputs
+            if np.any(on_y):
+                worst = max(worst, 2.0 * float(np.abs(v.multipliers[on_y]).max()))
+        plant.advance(u)
+    return np.array(ys), worst
+
+
+def _output_limits_in_transient(c: _Context) -> Outcome:
+    probe = _nominal_transient(c)
+    if probe is None:
+        return "info", "give w (a constant reference) to check the output limits' transient", None
+    lim, w = c.lim, c.w
+    free_y = _free_transient(c)
+    span = np.maximum(np.abs(w), 1e-12)
+    near = []
+    for ch in lim.y_channels:
+        peak_hi, peak_lo = free_y[:, ch].max(), free_y[:, ch].min()
+        margin = 0.05 * span[ch]
+        if peak_hi >= lim.y_max[ch] - margin or peak_lo <= lim.y_min[ch] + margin:
+            near.append(int(ch))
+    if near:
+        msg = (f"the unconstrained transient to w = {_fmt(w)} comes within 5 % of an output "
+               f"limit (or beyond) on output(s) {near}: the limit will be active in the "
+               "transient; with model error an exactly penalised limit on rows the moves "
+               "barely reach can chatter (keep Limits.y_from='auto', check the loop against "
+               "a mismatched plant)")
+        return "warning", msg, float(len(near))
+    return "info", "the unconstrained transient stays clear of the output limits", 0.0
+
+
+def _free_transient(c: _Context) -> np.ndarray:
+    from .controller import MPC
+    from .simulation import simulate
+
+    mpc, P = c.mpc, c.mpc.problem
+    free = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar, form=mpc.form)
+    return simulate(free, mpc.model, 3 * mpc.N, reference=c.w).y_true
+
+
+def _soft_weight(c: _Context) -> Outcome:
+    lim = c.lim
+    if not lim.soft_channels.size:
+        return "info", "no soft output limits", None
+    probe = _nominal_transient(c)
+    if probe is None:
+        return "info", "give w (a constant reference) to estimate the exactness bound", None
+    _, bound = probe
+    text = (f"largest multiplier of the hard output rows on the nominal transient to w: "
+            f"{bound:.3g} (units of J); soft_weight {lim.soft_weight:.3g}")
+    if lim.soft_weight <= bound:
+        return "warning", (f"{text}: below it the soft limits are not exact (the loop may "
+                           "violate them where a plan within them exists): raise "
+                           "soft_weight above the bound"), bound
+    return "info", f"{text}: exact", bound
+
+
 _LIMIT_CHECKS = (
+    ("output_limits_transient", _output_limits_in_transient),
+    ("soft_weight", _soft_weight),
     ("frozen_inputs", _frozen),
     ("initial_input", _initial_input),
     ("rate_vs_range", _rate_vs_range),

@@ -58,6 +58,9 @@ class Verdict:
         Active-set corrections needed (0: the solver's own active set was right).
     active
         Number of active rows of the accepted plan.
+    rows, multipliers
+        The active rows of the accepted plan (indices into the box rows, then the rows
+        of ``C``) and their multipliers, in the units of the QP's objective ``J/2``.
     moved
         ``max|z - x|`` relative to ``max(1, max|z|)``: how far the solver's point was from
         the verified optimum (0 for an exact solver; large for a wrong point whose active
@@ -73,6 +76,8 @@ class Verdict:
     changes: int
     active: int
     moved: float = float("nan")
+    rows: np.ndarray | None = None
+    multipliers: np.ndarray | None = None
 
 
 class ActiveSetCheck:
@@ -157,7 +162,7 @@ class ActiveSetCheck:
                                    changes, A.size)
                 moved = float(np.abs(z - x).max(initial=0.0)) / max(
                     1.0, float(np.abs(z).max(initial=0.0)))
-                return Verdict(z, True, "", *last, changes, A.size, moved)
+                return Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam)
             # correct the active set: violated rows enter; when none is, the row with the
             # most wrong-signed multiplier leaves
             enter_hi = (v_hi > self.tol) & (side != 2)
