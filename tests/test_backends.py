@@ -40,14 +40,16 @@ TOL = {
     "qpsolvers:clarabel": 1e-6,
 }
 
-#: Documented outcomes of a solve whose constraints contradict each other.  ProxSuite
-#: never reports infeasibility with its tolerances at 1e-12 (and its PRIMAL_INFEASIBLE
-#: is mapped to ERROR as unverified); qpsolvers only says "not found".
+#: Documented outcomes of a solve whose constraints contradict each other: INFEASIBLE
+#: only with a certificate the layer checked (OSQP, Clarabel).  DAQP gives none, so its
+#: "infeasible" is INACCURATE (unverified); ProxSuite never reports infeasibility with its
+#: tolerances at 1e-12 (and an unverified PRIMAL_INFEASIBLE would be INACCURATE);
+#: qpsolvers only says "not found".
 INFEASIBLE_STATUSES = {
-    "daqp": {Status.INFEASIBLE},
+    "daqp": {Status.INACCURATE},
     "osqp": {Status.INFEASIBLE},
     "clarabel": {Status.INFEASIBLE},
-    "proxsuite": {Status.ITERATION_LIMIT, Status.ERROR},
+    "proxsuite": {Status.ITERATION_LIMIT, Status.INACCURATE},
 }
 
 #: The option that caps the iterations, where it is not ``max_iter``.
@@ -327,7 +329,7 @@ def test_indefinite_hessian_is_refused(qp_backend_name: str) -> None:
     H = qp.H - (np.linalg.eigvalsh(qp.H)[0] + 1e-3) * np.eye(qp.n)  # one eigenvalue -1e-3
     bad = QPData(H=H, g=qp.g, C=qp.C, l=qp.l, u=qp.u, lb=qp.lb, ub=qp.ub)
     backend = get_backend(qp_backend_name)
-    with pytest.raises(IllPosedProblemError, match="positive definite"):
+    with pytest.raises(IllPosedProblemError, match="not positive semidefinite"):
         backend.setup(bad)
     with pytest.raises(BackendNotSetUp):  # a failed set-up leaves it not set up
         backend.solve(qp.g)

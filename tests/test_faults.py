@@ -425,13 +425,15 @@ QP_BACKENDS = [
 S = Status
 #: The documented status of each injection (the backends' module docstrings): infeasible,
 #: iteration limit, time limit (None: the backend has no time limit and ignores it).
+#: INFEASIBLE only with a certificate the solver layer checked: DAQP gives none
+#: (INACCURATE, "unverified").
 EXPECTED = {
-    "daqp": ({S.INFEASIBLE}, {S.ITERATION_LIMIT}, {S.TIME_LIMIT}),
+    "daqp": ({S.INACCURATE}, {S.ITERATION_LIMIT}, {S.TIME_LIMIT}),
     "osqp": ({S.INFEASIBLE}, {S.ITERATION_LIMIT}, {S.TIME_LIMIT}),
     "clarabel": ({S.INFEASIBLE}, {S.ITERATION_LIMIT}, {S.TIME_LIMIT}),
-    # PRIMAL_INFEASIBLE is not trusted (ERROR); contradictory limits usually run to the
-    # iteration limit instead
-    "proxsuite": ({S.ITERATION_LIMIT, S.ERROR}, {S.ITERATION_LIMIT}, None),
+    # an unverified PRIMAL_INFEASIBLE is INACCURATE; contradictory limits usually run to
+    # the iteration limit instead
+    "proxsuite": ({S.ITERATION_LIMIT, S.INACCURATE}, {S.ITERATION_LIMIT}, None),
     # qpsolvers only says found / not found
     "qpsolvers": ({S.ERROR}, {S.ERROR}, None),
 }
@@ -531,8 +533,12 @@ def test_injected_failure_gives_documented_status_and_fallback(name, fault):
         info = mpc.last
         assert np.all(np.isfinite(u))
         if k == 8:
-            assert mpc.qp.injected == [info.status]
-            assert info.status in expected(name)[0 if fault == "infeasible" else 1], info
+            # what the real solver said on the contradictory data it was given ...
+            (inner,) = mpc.qp.injected
+            assert inner in expected(name)[0 if fault == "infeasible" else 1], info
+            # ... and the wrapper's answer as its solver layer judges it: the data the
+            # controller gave are consistent, so the certificate cannot check for them
+            assert info.status is (S.INACCURATE if inner is S.INFEASIBLE else inner), info
             assert info.path == "fallback"
             np.testing.assert_allclose(info.du, shifted_clipped(mpc, plan, u_prev), atol=1e-12)
             assert np.all(np.abs(info.du) <= 0.08 + 1e-12)

@@ -133,13 +133,15 @@ def test_proxsuite_solves_a_degenerate_over_actuated_step(solver):
 
 
 @pytest.mark.parametrize(
-    "solver", [pytest.param(name, marks=_backend(name)) for name in ("proxsuite",)]
+    "solver",
+    [pytest.param(name, marks=_backend(name)[:1]) for name in ("proxsuite",)],  # fixed: no xfail
 )
 def test_proxsuite_defaults_do_not_stall_the_loop(solver):
     """A 2 x 2 loop (test_hard_limits_always_soft_limits_whenever_feasible): with its
-    default options (10000 outer x 1500 inner iterations) ProxSuite spent 0.1-4.9 million
-    iterations, 1.5-63 s, on each of steps 32-39 before falling back; DAQP solves the run
-    in 10 ms.  Checked up to step 32 (~1.5 s): no step may need 100000 iterations."""
+    former default options (10000 outer x 1500 inner iterations) ProxSuite spent 0.1-4.9
+    million iterations, 1.5-63 s, on each of steps 32-39 before falling back; DAQP solves
+    the run in 10 ms.  Fixed by the bounded defaults (1000 x 200, issue 10 item 5).
+    Checked up to step 32 (~1.5 s): no step may need 100000 iterations."""
     inf = np.inf
     model = ofmpc.ARXModel(
         A=[[[-0.4744872134508717, -0.02532184934447916],

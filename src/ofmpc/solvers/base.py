@@ -7,37 +7,55 @@ All backends solve the same dense QP
     \\min_z \\tfrac12 z^T H z + g^T z \\quad \\text{s.t.} \\quad
     l \\le C z \\le u, \\qquad lb \\le z \\le ub
 
-``H`` (symmetric positive definite), ``C`` and the *pattern* of infinite entries of
-``l, u, lb, ub`` are fixed at :meth:`Backend.setup`; per control step only the vectors
-``g, l, u, lb, ub`` change (:meth:`Backend.solve`).  The least-squares backend (QR,
+``H`` (symmetric positive semidefinite; dense or ``scipy.sparse``), ``C`` (dense or
+sparse) and the *pattern* of infinite entries of ``l, u, lb, ub`` are fixed at
+:meth:`Backend.setup`; per control step only the vectors ``g, l, u, lb, ub`` change
+(:meth:`Backend.solve`).  An equality row is a row with ``l_i = u_i``; backends pass it
+to the solver as an equality where the solver has them.  The least-squares backend (QR,
 paper eq. (29)-(31)) also receives the factor ``A`` with ``H = A^T A`` and, per step,
 the right-hand side ``b`` with ``g = -A^T b``.
 
 Backends know QPs, not MPC.  They never raise for a numerical failure: they return a
 :class:`Solution` whose :class:`Status` says what happened, with the solver's raw status
-beside it.  Whether a plan is good enough to apply is decided by the controller, which
-checks the plan itself (finite, within the hard limits) rather than trusting a status.
+beside it.  The layer judges every answer itself, never trusting a status alone: each
+:class:`Solution` carries the solver's duals (sign convention in :mod:`.kkt`) and computes,
+on first access, the primal and dual residuals and the duality gap of its point
+(:attr:`Solution.residuals`, :meth:`Solution.is_optimal`); :attr:`Status.INFEASIBLE` is
+returned only with a Farkas certificate the layer checked (otherwise the solver's
+"infeasible" becomes :attr:`Status.INACCURATE`, its raw status kept).  Whether a plan is
+good enough to apply is decided by the caller (the controller) from these.
 """
 
 from __future__ import annotations
 
 import enum
+import itertools
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, ClassVar
 
 import numpy as np
 
-from ..exceptions import (
-    BackendNotSetUp,
-    DimensionError,
-    IllPosedProblemError,
-    InfeasibleLimitsError,
-    InvalidOptionError,
-    NonFiniteError,
+from ..exceptions import BackendNotSetUp, DimensionError, InvalidOptionError
+from .checks import (  # noqa: F401  (re-exported: the backends' shared checks)
+    INFINITE_BOUND,
+    checked_data,
+    checked_hessian,
+    describe,
+    step_data_error,
+    symmetrised,
 )
+from .kkt import ACCURACY, Residuals, StepData, certificate_error, residuals
+
+#: A default bound on one solve's wall-clock time (seconds) for every backend that has a
+#: time limit: a guard against hangs (HiGHS hung for 90 s on one MPC QP), not a budget;
+#: the QPs of a control loop take micro- to milliseconds.  ``time_limit=None`` lifts it.
+DEFAULT_TIME_LIMIT = 1.0
+
+_TOKENS = itertools.count(1)
 
 
 class Status(enum.Enum):
@@ -74,6 +92,13 @@ class Solution:
         ``1/2 x^T H x + g^T x`` at ``x`` as reported or recomputed (NaN if unknown).
     solve_time
         Wall-clock seconds of the update and solve calls.
+    y_rows, y_box
+        The solver's duals of the rows ``l <= C x <= u`` and of the bounds ``lb <= x <=
+        ub`` in the convention of :mod:`.kkt` (``H x + g + C^T y_rows + y_box = 0``,
+        positive on upper-active bounds); ``None`` when the solver gave none.  For
+        :attr:`Status.INFEASIBLE` they are the Farkas certificate the layer checked.
+    data
+        The step's QP data the residuals are computed from (set by the layer).
     """
 
     x: np.ndarray
@@ -82,10 +107,29 @@ class Solution:
     iterations: int = 0
     objective: float = float("nan")
     solve_time: float = 0.0
+    y_rows: np.ndarray | None = None
+    y_box: np.ndarray | None = None
+    data: StepData | None = field(default=None, repr=False, compare=False)
 
     @property
     def found(self) -> bool:
         return self.status is Status.OPTIMAL
+
+    @cached_property
+    def residuals(self) -> Residuals | None:
+        """Primal and dual residuals and duality gap of ``x``, computed by the layer on
+        first access (:func:`.kkt.residuals`); with duals fitted on the active set when
+        the solver gave none.  ``None`` when ``x`` is not a finite vector."""
+        data, x = self.data, self.x
+        if data is None or x.shape != (data.n,) or not np.isfinite(x).all():
+            return None
+        return residuals(data, x, self.y_rows, self.y_box)
+
+    def is_optimal(self, eps: float = ACCURACY) -> bool:
+        """The residuals are within ``eps`` (relative, :meth:`.kkt.Residuals.within`),
+        whatever the status says."""
+        res = self.residuals
+        return res is not None and res.within(eps)
 
 
 @dataclass(frozen=True)
@@ -94,12 +138,15 @@ class QPData:
 
     ``l, u, lb, ub, g`` are the first step's vectors; their infinite entries stay
     infinite for the life of the set-up (rows with both bounds infinite may be dropped
-    by a backend).  ``A`` is the least-squares factor (``H = A^T A``) when known.
+    by a backend), and so do its equality rows (``l_i = u_i``) for the backends that pass
+    them as equalities (Clarabel).  ``H`` and ``C`` may be ``scipy.sparse`` matrices
+    (kept sparse by OSQP and Clarabel, densified by the dense solvers).  ``A`` is the
+    least-squares factor (``H = A^T A``) when known.
     """
 
-    H: np.ndarray
+    H: Any
     g: np.ndarray
-    C: np.ndarray
+    C: Any
     l: np.ndarray
     u: np.ndarray
     lb: np.ndarray
@@ -115,7 +162,7 @@ class QPData:
         return int(self.C.shape[0])
 
     def objective(self, x: np.ndarray, g: np.ndarray) -> float:
-        return float(0.5 * x @ (self.H @ x) + g @ x)
+        return float(0.5 * x @ np.asarray(self.H @ x).reshape(-1) + g @ x)
 
 
 def unconstrained_qp(H: np.ndarray, g: np.ndarray, A: np.ndarray | None = None) -> QPData:
@@ -152,6 +199,8 @@ class Backend(ABC):
     supports_time_limit: ClassVar[bool] = False
     #: The backend solves constrained QPs (the QR backend does not).
     handles_constraints: ClassVar[bool] = True
+    #: The backend takes a singular (positive semidefinite) ``H``.
+    accepts_semidefinite: ClassVar[bool] = True
     #: Option names with defaults; unknown names are rejected.
     default_options: ClassVar[Mapping[str, Any]] = {}
     #: The pip extra that installs the solver.
@@ -167,6 +216,22 @@ class Backend(ABC):
         self.options: dict[str, Any] = {**self.default_options, **options}
         self.qp: QPData | None = None
         self.setup_time: float = float("nan")
+        self._token = next(_TOKENS)
+        self._step: tuple[Any, ...] = ()
+        self._kkt: tuple[Any, Any] = (None, None)
+
+    @property
+    def time_bounded(self) -> bool:
+        """A solve stops by itself within a stated time by default."""
+        return self.supports_time_limit and self.options.get("time_limit") is not None
+
+    @property
+    def limitations(self) -> str:
+        """Why this backend is not among the default choices (``""`` when it may be)."""
+        if self.handles_constraints and not self.time_bounded:
+            return (f"{self.name}: no time limit by default (only its iteration limit "
+                    "bounds a solve)")
+        return ""
 
     # -- lifecycle -----------------------------------------------------------------
     def setup(self, qp: QPData) -> None:
@@ -185,6 +250,9 @@ class Backend(ABC):
             self.qp = None  # a failed set-up leaves the backend "not set up"
             raise
         self.setup_time = timer.elapsed()
+        # the matrices the layer judges answers with (symmetrised as the solver saw H)
+        C = qp.C if hasattr(qp.C, "toarray") else np.asarray(qp.C, dtype=float)
+        self._kkt = (symmetrised(qp.H), C)
 
     def solve(
         self,
@@ -201,22 +269,46 @@ class Backend(ABC):
         """Solve with this step's vectors (``None`` keeps the set-up's values).
 
         Never raises for a numerical failure of the solver; the returned
-        :class:`Solution` carries the status.  Shapes are the caller's contract
-        (the problem layer builds them) and are not re-checked here per step.
+        :class:`Solution` carries the status and the data its residuals are computed
+        from.  A solver's "infeasible" is kept only with a certificate that passes
+        :func:`.kkt.certificate_error`; otherwise it becomes :attr:`Status.INACCURATE`
+        (x all NaN, the raw status kept with the reason).  Shapes are the caller's
+        contract (the problem layer builds them) and are not re-checked here per step.
         """
         if self.qp is None:
             raise BackendNotSetUp(f"{self.name}: call setup() before solve()")
         qp = self.qp
-        return self._solve(
-            g,
-            qp.l if l is None else l,
-            qp.u if u is None else u,
-            qp.lb if lb is None else lb,
-            qp.ub if ub is None else ub,
-            b,
-            warm_start,
-            time_limit,
-        )
+        step = (g, qp.l if l is None else l, qp.u if u is None else u,
+                qp.lb if lb is None else lb, qp.ub if ub is None else ub)
+        self._step = step
+        sol = self._solve(*step, b, warm_start, time_limit)
+        data = sol.data
+        if data is None or data.owner != self._token:  # a wrapper's or hand-made Solution
+            sol = self._judged(sol, step)
+        if sol.status is Status.INFEASIBLE:
+            sol = self._checked_infeasible(sol)
+        return sol
+
+    def _judged(self, sol: Solution, step: tuple[Any, ...]) -> Solution:
+        """``sol`` with this call's data attached (when it has a point or a certificate)."""
+        if sol.status is not Status.INFEASIBLE and not (
+                sol.x.shape == (self.qp.n if self.qp else -1,) and np.isfinite(sol.x).all()):
+            return sol if sol.data is None else replace(sol, data=None)
+        try:
+            data = self._data(step)
+        except ValueError:  # the step's vectors did not fit: nothing to judge by
+            return sol
+        return replace(sol, data=data)
+
+    def _checked_infeasible(self, sol: Solution) -> Solution:
+        why = ("no step data" if sol.data is None
+               else certificate_error(sol.data, sol.y_rows, sol.y_box))
+        if not why:
+            return sol if "certificate checked" in sol.raw_status else replace(
+                sol, raw_status=f"{sol.raw_status} (certificate checked)")
+        n = self.qp.n if self.qp is not None else 0
+        return replace(sol, x=np.full(n, np.nan), status=Status.INACCURATE,
+                       raw_status=f"{sol.raw_status} (infeasibility unverified: {why})")
 
     @abstractmethod
     def _setup(self, qp: QPData) -> None: ...
@@ -241,21 +333,35 @@ class Backend(ABC):
                         iterations=iterations, solve_time=t)
 
     def _finish(self, x: Any, status: Status, raw: str, iterations: int, g: np.ndarray,
-                t: float) -> Solution:
+                t: float, y_rows: Any = None, y_box: Any = None) -> Solution:
         """The :class:`Solution` of a finished solve, by one rule for all backends.
 
         ``x`` is kept only for :attr:`Status.OPTIMAL` and :attr:`Status.INACCURATE`, and
         only when finite (a non-finite ``x`` turns the status into ERROR); for every other
-        status ``x`` is all NaN, never the solver's last iterate.
+        status ``x`` is all NaN, never the solver's last iterate.  ``y_rows, y_box`` are
+        the duals (for :attr:`Status.INFEASIBLE`: the solver's certificate) in the
+        convention of :mod:`.kkt`, or None.
         """
+        if status is Status.INFEASIBLE:
+            sol = self._failed(status, raw, t, iterations)
+            return replace(sol, y_rows=y_rows, y_box=y_box, data=self._data(self._step))
         if status is not Status.OPTIMAL and status is not Status.INACCURATE:
             return self._failed(status, raw, t, iterations)
         x = np.asarray(x, dtype=float)
         if self.qp is None or x.shape != (self.qp.n,) or not np.isfinite(x).all():
             return self._failed(Status.ERROR, f"{raw} (but x is not a finite vector)", t,
                                 iterations)
+        H = self._kkt[0]
         return Solution(x=x, status=status, raw_status=raw, iterations=iterations,
-                        objective=self.qp.objective(x, g), solve_time=t)
+                        objective=float(0.5 * x @ (H @ x) + g @ x), solve_time=t,
+                        y_rows=y_rows, y_box=y_box,
+                        data=self._data(self._step))
+
+    def _data(self, step: tuple[Any, ...]) -> StepData:
+        """This call's :class:`~.kkt.StepData` (``step = (g, l, u, lb, ub)``)."""
+        g, l, u, lb, ub = step  # noqa: E741
+        H, C = self._kkt
+        return StepData(H, C, g, l, u, lb, ub, owner=self._token)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.options})"
@@ -266,80 +372,3 @@ def _check(arr: np.ndarray, shape: tuple[int, ...], label: str) -> None:
         raise DimensionError(f"QP data {label!r}: expected shape {shape}, found {np.shape(arr)}")
 
 
-# -- checks shared by the QP backends -------------------------------------------------
-
-#: Bounds of this magnitude or more count as infinite (Clarabel fails on 1e19 and more).
-INFINITE_BOUND = 1e19
-
-
-def step_data_error(n: int, m: int, g: Any, l: Any, u: Any, lb: Any, ub: Any) -> str:  # noqa: E741
-    """Why a step's vectors must not reach a solver; ``""`` when they may.
-
-    Solvers misbehave on such data rather than refuse it: with NaN in ``g`` OSQP ran to
-    its iteration limit, ProxSuite for 52 s and DAQP reported "optimal" with x = NaN;
-    OSQP silently drops a whole update with ``l > u`` and solves the old data, and reads
-    vectors of the wrong length without complaint.  Checked here, in about 4 us: the
-    shapes, ``g`` finite, ``l <= u`` and ``lb <= ub`` (which also rejects a NaN bound).
-    """
-    for vec, size, label in ((g, n, "g"), (l, m, "l"), (u, m, "u"), (lb, n, "lb"), (ub, n, "ub")):
-        if np.shape(vec) != (size,):
-            return f"{label}: expected shape {(size,)}, found {np.shape(vec)}"
-    if np.isfinite(g).all() and np.less_equal(l, u).all() and np.less_equal(lb, ub).all():
-        return ""
-    return _explain(g, l, u, lb, ub)
-
-
-def _explain(g: Any, l: Any, u: Any, lb: Any, ub: Any) -> str:  # noqa: E741
-    g = np.asarray(g, dtype=float)
-    if not np.isfinite(g).all():
-        return f"g is not finite at index {int(np.flatnonzero(~np.isfinite(g))[0])}"
-    for lo, hi, names in ((l, u, ("l", "u")), (lb, ub, ("lb", "ub"))):
-        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-        for vec, label in ((lo, names[0]), (hi, names[1])):
-            if np.isnan(vec).any():
-                return f"{label} contains NaN at index {int(np.flatnonzero(np.isnan(vec))[0])}"
-        bad = np.flatnonzero(~(lo <= hi))
-        if bad.size:
-            i = int(bad[0])
-            return f"{names[0]} > {names[1]} at index {i} ({lo[i]:.6g} > {hi[i]:.6g})"
-    return "invalid step data"
-
-
-def describe(exc: Exception, limit: int = 300) -> str:
-    """``"Type: message"`` of a solver's exception, cut to ``limit`` characters."""
-    text = f"{type(exc).__name__}: {exc}"
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def checked_hessian(qp: QPData, who: str) -> np.ndarray:
-    """Validate the constant data of ``qp`` and return ``H`` symmetrised.
-
-    Solvers read an asymmetric ``H`` differently (upper triangle or whole) and OSQP,
-    ProxSuite and Clarabel missed an eigenvalue of -1e-3, so ``H`` is symmetrised once
-    here and must pass a Cholesky factorisation.  ``C`` must be finite and the first
-    step's vectors valid, with infinities of the right sign only (``l, lb`` never
-    ``+inf``, ``u, ub`` never ``-inf``).
-
-    Raises
-    ------
-    NonFiniteError, IllPosedProblemError, InfeasibleLimitsError
-    """
-    H = np.asarray(qp.H, dtype=float)
-    if not (np.isfinite(H).all() and np.isfinite(np.asarray(qp.C, dtype=float)).all()):
-        raise NonFiniteError(f"{who}: H and C must be finite")
-    H = 0.5 * (H + H.T)
-    try:
-        np.linalg.cholesky(H)
-    except np.linalg.LinAlgError as exc:
-        raise IllPosedProblemError(f"{who}: the Hessian H is not positive definite") from exc
-    why = step_data_error(qp.n, qp.m, qp.g, qp.l, qp.u, qp.lb, qp.ub)
-    if why:
-        nonfinite = not np.isfinite(qp.g).all() or any(
-            np.isnan(vec).any() for vec in (qp.l, qp.u, qp.lb, qp.ub))
-        cls = NonFiniteError if nonfinite else InfeasibleLimitsError
-        raise cls(f"{who}: set-up data: {why}")
-    for vec, label, wrong in ((qp.l, "l", np.inf), (qp.lb, "lb", np.inf),
-                              (qp.u, "u", -np.inf), (qp.ub, "ub", -np.inf)):
-        if (np.asarray(vec) == wrong).any():
-            raise InfeasibleLimitsError(f"{who}: set-up data: {label} contains {wrong}")
-    return H

@@ -1,43 +1,55 @@
 """Clarabel: an interior-point solver, set up once with a fixed row structure.
 
-Clarabel takes ``A z + s = b, s >= 0`` (a ``NonnegativeCone``), so every finite bound
-becomes one row of the stack
+Clarabel takes ``A z + s = b`` with ``s`` in a product of cones.  The rows of ``C`` and
+the box (``[C; I]``, bounds ``lo = [l; lb]``, ``hi = [u; ub]``) are stacked as
 
 .. math::
 
-    \\begin{bmatrix} C \\\\ -C \\\\ I \\\\ -I \\end{bmatrix} z \\le
-    \\begin{bmatrix} u \\\\ -l \\\\ ub \\\\ -lb \\end{bmatrix}
+    E z + s = lo_E \\;(s = 0), \\qquad
+    \\begin{bmatrix} K \\\\ -K \\end{bmatrix} z + s =
+    \\begin{bmatrix} hi_K \\\\ -lo_K \\end{bmatrix} \\;(s \\ge 0)
 
-A two-sided row is a pair of rows; a side that is infinite at set-up (magnitude
-``>= 1e19``, which Clarabel cannot take: an infinite ``b`` made it report
-DualInfeasible) is dropped.  The structure is fixed, so per step only ``update(q=, b=)``
-runs; a bound that was infinite must stay so and a kept one must stay finite, otherwise
-the step is refused (ERROR) rather than solved wrongly.  ``presolve_enable`` is off
-(with it Clarabel refuses data updates) and ``verbose`` defaults to False (Clarabel's
-default is True).  Clarabel has no warm start.
+where ``E`` are the equality rows at set-up (``l_i = u_i``: a ``ZeroConeT``; splitting
+them into two inequalities made Clarabel 2.5x slower) and ``K`` the others; a side that
+is infinite at set-up (magnitude ``>= 1e19``, which Clarabel cannot take: an infinite
+``b`` made it report DualInfeasible) is dropped.  The structure is fixed, so per step
+only ``update(q=, b=)`` runs; a bound that was infinite must stay so, a kept one must stay
+finite and an equality row must stay one, otherwise the step is refused (ERROR, "set up
+again") rather than solved wrongly.  ``H`` and ``C`` may be sparse and stay so; a
+positive semidefinite ``H`` is accepted.  ``presolve_enable`` is off (with it Clarabel
+refuses data updates) and ``verbose`` defaults to False (Clarabel's default is True).
+Clarabel has no warm start.  Time-bounded by default (``time_limit = 1`` s).
+
+Duals: Clarabel's ``z`` (``P x + q + A^T z = 0``, ``z`` in the dual cone) mapped back onto
+the rows: ``y = z_hi - z_lo`` (equality rows: ``z``), the layer's convention.  On
+PrimalInfeasible ``z`` is the certificate (``A^T z = 0``, ``b^T z < 0``), checked by the
+layer.
 
 Status map: Solved -> OPTIMAL; AlmostSolved -> INACCURATE; PrimalInfeasible,
-AlmostPrimalInfeasible -> INFEASIBLE; MaxIterations -> ITERATION_LIMIT; MaxTime ->
-TIME_LIMIT; DualInfeasible, AlmostDualInfeasible (impossible with ``H > 0``),
-NumericalError, InsufficientProgress (not even the reduced tolerances were met),
-Unsolved, CallbackTerminated -> ERROR.
+AlmostPrimalInfeasible -> INFEASIBLE if the certificate checks (else INACCURATE);
+MaxIterations -> ITERATION_LIMIT; MaxTime -> TIME_LIMIT; DualInfeasible,
+AlmostDualInfeasible (unbounded: possible with a singular ``H``), NumericalError,
+InsufficientProgress (not even the reduced tolerances were met), Unsolved,
+CallbackTerminated -> ERROR.
 """
 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 
 from .base import (
+    DEFAULT_TIME_LIMIT,
     INFINITE_BOUND,
     Backend,
     QPData,
     Solution,
     Status,
-    checked_hessian,
+    checked_data,
     describe,
     step_data_error,
 )
@@ -69,7 +81,7 @@ class ClarabelBackend(Backend):
     extra = "clarabel"
     default_options = {
         "max_iter": 200,
-        "time_limit": None,
+        "time_limit": DEFAULT_TIME_LIMIT,
         "tol_gap_abs": 1e-10,
         "tol_gap_rel": 1e-10,
         "tol_feas": 1e-10,
@@ -81,17 +93,20 @@ class ClarabelBackend(Backend):
     }
 
     def _setup(self, qp: QPData) -> None:
-        H = checked_hessian(qp, self.name)
+        H, C = checked_data(qp, self.name, sparse=True)
         n, m = qp.n, qp.m
         self._n, self._m = n, m
-        C = np.asarray(qp.C, dtype=float)
-        eye = np.eye(n)
-        A_full = np.vstack([C, -C, eye, -eye])
-        self._full = np.empty(2 * (m + n))
-        self._stack(qp.l, qp.u, qp.lb, qp.ub)
-        keep = self._full < INFINITE_BOUND
-        self._keep = np.flatnonzero(keep)
-        self._drop = np.flatnonzero(~keep) if not keep.all() else None
+        lo, hi = self._bounds(qp.l, qp.u, qp.lb, qp.ub)
+        eq = (lo == hi) & (np.abs(hi) < INFINITE_BOUND)
+        up = ~eq & (hi < INFINITE_BOUND)
+        down = ~eq & (lo > -INFINITE_BOUND)
+        self._eq, self._up, self._down = (np.flatnonzero(v) for v in (eq, up, down))
+        self._free_up, self._free_down = np.flatnonzero(~eq & ~up), np.flatnonzero(~eq & ~down)
+        K = sp.vstack([sp.csc_matrix(C), sp.eye(n, format="csc")], format="csr")
+        A = sp.vstack([K[self._eq], K[self._up], -K[self._down]], format="csc")
+        self._sizes = (self._eq.size, self._up.size, self._down.size)
+        self._rhs = np.empty(sum(self._sizes))
+        self._fill(lo, hi)
         settings = clarabel.DefaultSettings()
         settings.presolve_enable = False
         for key, value in self.options.items():
@@ -100,33 +115,44 @@ class ClarabelBackend(Backend):
         self._time_limit = self._limit(None)
         settings.time_limit = self._time_limit
         self._settings = settings
-        k = self._keep.size
+        e, k, d = self._sizes
+        cones = ([clarabel.ZeroConeT(e)] if e else []) + (
+            [clarabel.NonnegativeConeT(k + d)] if k + d else [])
         self._solver = clarabel.DefaultSolver(
-            sp.triu(sp.csc_matrix(H), format="csc"), np.array(qp.g, dtype=float),
-            sp.csc_matrix(A_full[self._keep]), self._full[self._keep],
-            [clarabel.NonnegativeConeT(k)] if k else [], settings)
+            sp.triu(sp.csc_matrix(H), format="csc"), np.array(qp.g, dtype=float), A,
+            self._rhs.copy(), cones, settings)
 
     def _limit(self, time_limit: float | None) -> float:
         limit = self.options["time_limit"] if time_limit is None else time_limit
         return float("inf") if limit is None else float(limit)
 
-    def _stack(self, l, u, lb, ub) -> None:  # noqa: E741
-        n, m, full = self._n, self._m, self._full
-        full[:m] = u
-        np.negative(l, out=full[m:2 * m])
-        full[2 * m:2 * m + n] = ub
-        np.negative(lb, out=full[2 * m + n:])
+    def _bounds(self, l: Any, u: Any, lb: Any, ub: Any) -> tuple[np.ndarray, np.ndarray]:  # noqa: E741
+        return np.concatenate((l, lb)), np.concatenate((u, ub))
+
+    def _fill(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        e, k, _ = self._sizes
+        rhs = self._rhs
+        rhs[:e] = hi[self._eq]
+        rhs[e:e + k] = hi[self._up]
+        np.negative(lo[self._down], out=rhs[e + k:])
+
+    def _pattern_error(self, lo: np.ndarray, hi: np.ndarray) -> str:
+        if not (np.abs(self._rhs) < INFINITE_BOUND).all():
+            return "a bound that was finite at set-up became infinite (>= 1e19); set up again"
+        if not ((hi[self._free_up] >= INFINITE_BOUND).all()
+                and (lo[self._free_down] <= -INFINITE_BOUND).all()):
+            return "a bound that was infinite at set-up became finite; set up again"
+        if self._eq.size and not np.array_equal(lo[self._eq], hi[self._eq]):
+            return "an equality row (l = u at set-up) got l < u; set up again"
+        return ""
 
     def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
         why = step_data_error(self._n, self._m, g, l, u, lb, ub)
         if not why:
-            self._stack(l, u, lb, ub)
-            rhs = self._full[self._keep]
-            if not (rhs < INFINITE_BOUND).all():
-                why = "a bound that was finite at set-up became infinite (>= 1e19); set up again"
-            elif self._drop is not None and not (self._full[self._drop] >= INFINITE_BOUND).all():
-                why = "a bound that was infinite at set-up became finite; set up again"
+            lo, hi = self._bounds(l, u, lb, ub)
+            self._fill(lo, hi)
+            why = self._pattern_error(lo, hi)
         if why:
             return self._failed(Status.ERROR, why, time.perf_counter() - t0)
         try:
@@ -135,13 +161,27 @@ class ClarabelBackend(Backend):
                 self._settings.time_limit = limit
                 self._solver.update(settings=self._settings)
                 self._time_limit = limit
-            self._solver.update(q=np.asarray(g, dtype=float), b=rhs)
+            self._solver.update(q=np.asarray(g, dtype=float), b=self._rhs)
             result = self._solver.solve()
             name = str(result.status)
             x = np.array(result.x, dtype=float)
+            z = np.array(result.z, dtype=float)
             iterations = int(result.iterations)
         except Exception as exc:  # the solver's own errors never escape
             return self._failed(Status.ERROR, describe(exc),
                                 time.perf_counter() - t0)
         t = time.perf_counter() - t0
-        return self._finish(x, _STATUS.get(name, Status.ERROR), name, iterations, g, t)
+        y_rows, y_box = self._duals(z)
+        return self._finish(x, _STATUS.get(name, Status.ERROR), name, iterations, g, t,
+                            y_rows, y_box)
+
+    def _duals(self, z: np.ndarray) -> tuple[Any, Any]:
+        """Clarabel's ``z`` as ``(y_rows, y_box)`` (module docstring)."""
+        if z.shape != self._rhs.shape:
+            return None, None
+        e, k, _ = self._sizes
+        y = np.zeros(self._m + self._n)
+        y[self._eq] = z[:e]
+        y[self._up] += z[e:e + k]
+        y[self._down] -= z[e + k:]
+        return y[:self._m], y[self._m:]

@@ -5,12 +5,18 @@ in its workspace and ``solve()`` starts from the previous working set (a hot sta
 no initial guess is passed and :attr:`DAQPBackend.supports_warm_start` is False.
 
 Constraints: DAQP reads the first ``n`` bounds as simple bounds on ``z`` and the rest as
-the rows of ``C``, so ``bupper = [ub; u]`` and ``blower = [lb; l]``; infinite entries are
-native.
+the rows of ``C``, so ``bupper = [ub; u]`` and ``blower = [lb; l]``; infinite entries and
+equal bounds (equality rows) are native.  A sparse ``H`` or ``C`` is densified.  A
+positive semidefinite ``H`` is accepted: DAQP regularises a singular one itself (its
+``eps_prox`` default, "automatic").  Time-bounded by default (``time_limit = 1`` s).
+
+Duals: ``info["lam"]`` (box first, then the rows), the layer's convention.  DAQP gives
+no certificate of infeasibility (``lam`` is zero at exit flag -1), so its "infeasible"
+comes back INACCURATE, marked unverified, x all NaN.
 
 Status map (exit flags): ``1`` optimal -> OPTIMAL; ``2`` soft optimal (optimal with soft
 constraints relaxed; no constraint is declared soft here, so this is unexpected) ->
-INACCURATE; ``-1`` -> INFEASIBLE (an active-set certificate); ``-4`` -> ITERATION_LIMIT;
+INACCURATE; ``-1`` -> INACCURATE (infeasible, unverified); ``-4`` -> ITERATION_LIMIT;
 ``-7`` -> TIME_LIMIT; ``-2`` cycling, ``-3`` unbounded, ``-5`` nonconvex, ``-6``
 overdetermined initial set, ``-8`` unsupported and anything else -> ERROR.  At a failed
 exit DAQP's iterate was seen violating bounds by about 500, so ``x`` is never returned
@@ -28,7 +34,16 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import Backend, QPData, Solution, Status, checked_hessian, describe, step_data_error
+from .base import (
+    DEFAULT_TIME_LIMIT,
+    Backend,
+    QPData,
+    Solution,
+    Status,
+    checked_data,
+    describe,
+    step_data_error,
+)
 
 _STATUS = {
     1: (Status.OPTIMAL, "optimal"),
@@ -67,13 +82,13 @@ class DAQPBackend(Backend):
     extra = "daqp"
     default_options = {
         "max_iter": 10000,
-        "time_limit": None,
+        "time_limit": DEFAULT_TIME_LIMIT,
         "primal_tol": 1e-9,
         "dual_tol": 1e-12,
     }
 
     def _setup(self, qp: QPData) -> None:
-        H = checked_hessian(qp, self.name)
+        H, C = checked_data(qp, self.name)
         n, m = qp.n, qp.m
         self._n, self._m = n, m
         self._bu = np.empty(n + m)
@@ -84,7 +99,7 @@ class DAQPBackend(Backend):
         self._time_limit = self._limit(None)
         self._model = daqp.Model()
         flag, _ = self._model.setup(np.ascontiguousarray(H), np.array(qp.g, dtype=float),
-                                    np.ascontiguousarray(qp.C, dtype=float), self._bu, self._bl)
+                                    C, self._bu, self._bl)
         if flag < 0:
             raise RuntimeError(f"daqp: Model.setup failed with exit flag {flag}")
         self._model.settings = {
@@ -134,5 +149,8 @@ class DAQPBackend(Backend):
         status, text = _STATUS.get(int(exitflag), (Status.ERROR, "unknown exit flag"))
         if exitflag < 0:
             self._reset = True
+        lam = info.get("lam") if exitflag > 0 else None  # -1: no certificate (see above)
+        n = self._n
         return self._finish(x, status, f"{text} (exitflag {int(exitflag)})",
-                            int(info.get("iterations", 0)), g, t)
+                            int(info.get("iterations", 0)), g, t,
+                            None if lam is None else lam[n:], None if lam is None else lam[:n])

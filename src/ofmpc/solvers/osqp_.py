@@ -17,10 +17,23 @@ not needed" to stdout from C on every solve without active constraints, even wit
 ``verbose=False``; it is therefore off by default, and the tolerances are tight instead
 (``eps_abs = eps_rel = 1e-7``; OSQP's default 1e-3 left limit violations of 2.4e-3).
 
+OSQP's termination tests primal and dual residuals and (1.x, ``check_dualgap``) the
+duality gap, each to ``eps_abs + eps_rel * scale``, the same form as the layer's own
+:meth:`~ofmpc.solvers.kkt.Residuals.within`; at 1e-7 its OPTIMAL answers meet the layer's
+``ACCURACY`` (1e-6).  ``H`` and ``C`` may be sparse and stay so; equality rows (``l = u``)
+are native (OSQP gives them a larger step size).  A positive semidefinite ``H`` is
+accepted.  Time-bounded by default (``time_limit = 1`` s, see ``DEFAULT_TIME_LIMIT``).
+
+Duals: ``y`` of OSQP's rows, split into the rows of ``C`` and the box (zero for dropped
+rows); OSQP's convention is the layer's.  On PRIMAL_INFEASIBLE its ``prim_inf_cert`` is
+the certificate, checked by the layer: OSQP reported "primal infeasible" on a feasible
+QP (SOLVERS.md), which then comes back INACCURATE.
+
 Status map: SOLVED -> OPTIMAL; SOLVED_INACCURATE -> INACCURATE; PRIMAL_INFEASIBLE(_INACCURATE)
--> INFEASIBLE (OSQP returns a certificate); MAX_ITER_REACHED -> ITERATION_LIMIT;
-TIME_LIMIT_REACHED -> TIME_LIMIT; DUAL_INFEASIBLE(_INACCURATE) (impossible with
-``H > 0``), NON_CVX, UNSOLVED -> ERROR; SIGINT raises KeyboardInterrupt.
+-> INFEASIBLE if its certificate checks, else INACCURATE; MAX_ITER_REACHED ->
+ITERATION_LIMIT; TIME_LIMIT_REACHED -> TIME_LIMIT; DUAL_INFEASIBLE(_INACCURATE) (an
+unbounded problem: possible with a singular ``H``), NON_CVX, UNSOLVED -> ERROR; SIGINT
+raises KeyboardInterrupt.
 """
 
 from __future__ import annotations
@@ -32,7 +45,16 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .base import Backend, QPData, Solution, Status, checked_hessian, describe, step_data_error
+from .base import (
+    DEFAULT_TIME_LIMIT,
+    Backend,
+    QPData,
+    Solution,
+    Status,
+    checked_data,
+    describe,
+    step_data_error,
+)
 
 #: The finite number OSQP writes into ``x`` as "NaN".
 OSQP_FAKE_NAN = 2143289344.0
@@ -71,7 +93,7 @@ class OSQPBackend(Backend):
     extra = "osqp"
     default_options = {
         "max_iter": 10000,
-        "time_limit": None,
+        "time_limit": DEFAULT_TIME_LIMIT,
         "eps_abs": 1e-7,
         "eps_rel": 1e-7,
         "eps_prim_inf": 1e-9,
@@ -89,7 +111,7 @@ class OSQPBackend(Backend):
     }
 
     def _setup(self, qp: QPData) -> None:
-        H = checked_hessian(qp, self.name)
+        H, C = checked_data(qp, self.name, sparse=True)
         n, m = qp.n, qp.m
         self._n, self._m = n, m
         rows = np.flatnonzero(np.isfinite(qp.l) | np.isfinite(qp.u))
@@ -99,8 +121,7 @@ class OSQPBackend(Backend):
         self._box = None if box.size == n else box
         self._dropped_rows = None if rows.size == m else np.setdiff1d(np.arange(m), rows)
         self._dropped_box = None if box.size == n else np.setdiff1d(np.arange(n), box)
-        C = np.asarray(qp.C, dtype=float)
-        A = sp.vstack([sp.csc_matrix(C[rows]), sp.eye(n, format="csc")[box]], format="csc")
+        A = sp.vstack([sp.csc_matrix(C)[rows], sp.eye(n, format="csc")[box]], format="csc")
         self._mr = rows.size
         self._lo = np.empty(rows.size + box.size)
         self._hi = np.empty(rows.size + box.size)
@@ -159,6 +180,7 @@ class OSQPBackend(Backend):
             info = result.info
             name = osqp.SolverStatus(info.status_val).name
             x = result.x
+            y = result.prim_inf_cert if name.startswith("OSQP_PRIMAL_INF") else result.y
         except Exception as exc:  # the solver's own errors never escape
             return self._failed(Status.ERROR, describe(exc),
                                 time.perf_counter() - t0)
@@ -169,4 +191,22 @@ class OSQPBackend(Backend):
         raw = str(info.status)
         if status in (Status.OPTIMAL, Status.INACCURATE) and (x == OSQP_FAKE_NAN).any():
             status, raw = Status.ERROR, f"{raw} (but x holds OSQP's NaN value)"
-        return self._finish(x, status, raw, int(info.iter), g, t)
+        y_rows, y_box = self._duals(y)
+        return self._finish(x, status, raw, int(info.iter), g, t, y_rows, y_box)
+
+    def _duals(self, y: Any) -> tuple[Any, Any]:
+        """OSQP's ``y`` (rows kept, then box rows kept) as ``(y_rows, y_box)``."""
+        if y is None or np.shape(y) != (self._lo.size,):
+            return None, None
+        k = self._mr
+        if self._rows is None:
+            y_rows = y[:k]
+        else:
+            y_rows = np.zeros(self._m)
+            y_rows[self._rows] = y[:k]
+        if self._box is None:
+            y_box = y[k:]
+        else:
+            y_box = np.zeros(self._n)
+            y_box[self._box] = y[k:]
+        return y_rows, y_box

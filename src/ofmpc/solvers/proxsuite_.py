@@ -2,9 +2,14 @@
 
 ``proxqp.dense.QP(n, 0, m, box)`` with native box constraints (``box`` only when some
 ``lb``/``ub`` is finite at set-up; a later finite box bound is then refused, ERROR).
-Infinite bounds are native.  ``init`` and a first ``solve`` (mandatory before
-``update``) happen in :meth:`~ProxSuiteBackend.setup`; per step ``update(g=, l=, u=,
-l_box=, u_box=)`` then ``solve()``.
+Infinite bounds and equality rows (``l_i = u_i``) are native; a sparse ``H`` or ``C`` is
+densified; a positive semidefinite ``H`` is accepted.  ``init`` happens in
+:meth:`~ProxSuiteBackend.setup` (the preconditioner and factorisation); per step
+``update(g=, l=, u=, l_box=, u_box=)`` then ``solve()``.  No throwaway solve: the "first
+``solve()`` is mandatory" of SOLVERS.md holds for ``WARM_START_WITH_PREVIOUS_RESULT`` only
+(update before any solve segfaulted, reproduced here); with the equality-constrained
+initial guess used here update-then-solve straight after ``init`` ran 200 times without
+fault and equal to a fresh solve (tests/test_solver_backends.py checks it).
 
 Pitfalls (proxsuite 0.8.0, seen here) and what is done about them:
 
@@ -18,17 +23,27 @@ Pitfalls (proxsuite 0.8.0, seen here) and what is done about them:
 * The default ``eps_primal_inf = 1e-4`` gave false "primal infeasible" exits: both
   infeasibility tolerances default to 1e-12 here.
 * Its residual tests alone stopped 3e-4 above the optimal cost on a feasible MPC QP
-  (x off by 7e-5): the duality gap is checked too (``eps_duality_gap_abs = 1e-9``).
-* PRIMAL_INFEASIBLE is not trusted: it maps to ERROR (raw status kept), not INFEASIBLE.
-  With these tolerances contradictory limits were not detected at all: ProxQP ran to
-  its iteration limit (ITERATION_LIMIT; 60 ms for 6 variables at ``max_iter = 10000``).
-* There is no time limit in ProxQP; the ``time_limit`` argument is ignored
-  (:attr:`~ProxSuiteBackend.supports_time_limit` is False).
+  (x off by 7e-5), so the duality gap is checked too, to an absolute 1e-9.  Measured on
+  3000 steps of the paper example with limits (``ofmpc bench --scenario paper-limits
+  --backend proxsuite --steps 3000``) with the iteration limits below: gap 1e-9 gave no
+  fallback and first moves within 2e-8 of the reference; 1e-8 none and 1e-6; 1e-7
+  absolute + 1e-7 relative 6 fallbacks, and a false PRIMAL_INFEASIBLE on a step of
+  tests/test_limits.py that 1e-9 and 1e-8 solve.
+* PRIMAL_INFEASIBLE comes back INFEASIBLE only when ProxQP's duals pass the layer's
+  certificate check, otherwise INACCURATE (raw status kept).  With these tolerances
+  contradictory limits were not detected at all: ProxQP ran to its iteration limit.
+* There is no time limit in ProxQP: the ``time_limit`` argument is ignored
+  (:attr:`~ProxSuiteBackend.supports_time_limit` is False), the backend is marked
+  unbounded (:attr:`~ProxSuiteBackend.limitations`) and left out of the default choice.
+  Only ``max_iter = 1000`` (outer) x ``max_iter_in = 200`` bounds a solve; one
+  degenerate step at N = 60 took 3.7 s at ``max_iter = 300`` (SOLVERS.md).
+
+Duals: ``results.z`` (rows of ``C``, then the box), in the layer's convention.
 
 Status map: PROXQP_SOLVED -> OPTIMAL; PROXQP_MAX_ITER_REACHED -> ITERATION_LIMIT;
-PROXQP_PRIMAL_INFEASIBLE -> ERROR (unverified, see above);
+PROXQP_PRIMAL_INFEASIBLE -> INFEASIBLE if its certificate checks, else INACCURATE;
 PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE (only with ``primal_infeasibility_solving``, never
-set here) -> INFEASIBLE; PROXQP_DUAL_INFEASIBLE, PROXQP_NOT_RUN -> ERROR.
+set here), PROXQP_DUAL_INFEASIBLE, PROXQP_NOT_RUN -> ERROR.
 """
 
 from __future__ import annotations
@@ -38,13 +53,13 @@ import time
 import numpy as np
 from proxsuite import proxqp
 
-from .base import Backend, QPData, Solution, Status, checked_hessian, describe, step_data_error
+from .base import Backend, QPData, Solution, Status, checked_data, describe, step_data_error
 
 _STATUS = {
     "PROXQP_SOLVED": Status.OPTIMAL,
     "PROXQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
-    "PROXQP_PRIMAL_INFEASIBLE": Status.ERROR,
-    "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.INFEASIBLE,
+    "PROXQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE,
+    "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.ERROR,
     "PROXQP_DUAL_INFEASIBLE": Status.ERROR,
     "PROXQP_NOT_RUN": Status.ERROR,
 }
@@ -66,8 +81,8 @@ class ProxSuiteBackend(Backend):
     handles_constraints = True
     extra = "proxsuite"
     default_options = {
-        "max_iter": 10000,
-        "max_iter_in": 1500,
+        "max_iter": 1000,
+        "max_iter_in": 200,
         "eps_abs": 1e-9,
         "eps_rel": 0.0,
         "eps_primal_inf": 1e-12,
@@ -80,7 +95,7 @@ class ProxSuiteBackend(Backend):
     }
 
     def _setup(self, qp: QPData) -> None:
-        H = checked_hessian(qp, self.name)
+        H, C = checked_data(qp, self.name)
         n, m = qp.n, qp.m
         self._n, self._m = n, m
         self._box = bool(np.isfinite(qp.lb).any() or np.isfinite(qp.ub).any())
@@ -92,13 +107,12 @@ class ProxSuiteBackend(Backend):
         settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         box = {"l_box": np.array(qp.lb, dtype=float), "u_box": np.array(qp.ub, dtype=float)}
         solver.init(H=np.ascontiguousarray(H), g=np.array(qp.g, dtype=float),
-                    C=np.ascontiguousarray(qp.C, dtype=float) if m else None,
+                    C=C if m else None,
                     l=np.array(qp.l, dtype=float) if m else None,
                     u=np.array(qp.u, dtype=float) if m else None,
                     compute_preconditioner=bool(self.options["compute_preconditioner"]),
                     **(box if self._box else {}))
-        solver.solve()  # ProxQP needs one solve before the first update
-        self._solver = solver
+        self._solver = solver  # no solve here: see the module docstring
 
     def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
@@ -120,10 +134,20 @@ class ProxSuiteBackend(Backend):
             info = results.info
             name = info.status.name
             x = np.array(results.x)
+            z = np.array(results.z)
         except Exception as exc:  # the solver's own errors never escape
             return self._failed(Status.ERROR, describe(exc),
                                 time.perf_counter() - t0)
         t = time.perf_counter() - t0
-        status = _STATUS.get(name, Status.ERROR)
-        raw = name if name != "PROXQP_PRIMAL_INFEASIBLE" else f"{name} (unverified)"
-        return self._finish(x, status, raw, int(info.iter), g, t)
+        m = self._m
+        y_rows = z[:m] if z.shape[0] >= m else None
+        y_box = z[m:] if self._box and z.shape[0] == m + self._n else np.zeros(self._n)
+        return self._finish(x, _STATUS.get(name, Status.ERROR), name, int(info.iter), g, t,
+                            y_rows, y_box)
+
+    @property
+    def limitations(self) -> str:
+        return ("proxsuite: ProxQP has no time limit; only its iteration limits "
+                f"(max_iter = {self.options['max_iter']} x max_iter_in = "
+                f"{self.options['max_iter_in']}) bound a solve, which took seconds on "
+                "degenerate MPC steps; left out of the default choice")

@@ -7,7 +7,11 @@ factorised once, ``A = Q R``; per step only ``c1 = Q1^T b`` and the triangular s
 
 This backend solves the *unconstrained* problem only (``handles_constraints`` is
 False); with limits present the controller uses it as the fast path and hands the
-step to a QP backend when the unconstrained plan violates a limit.
+step to a QP backend when the unconstrained plan violates a limit.  Its residuals are
+those of the unconstrained optimum against whatever bounds it was given (a plan that
+violates them is not :meth:`~ofmpc.solvers.Solution.is_optimal`).  ``A`` (or, without
+it, ``H``) must have full rank: a semidefinite ``H`` is refused here
+(:attr:`~QRBackend.accepts_semidefinite` is False).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ class QRBackend(Backend):
     supports_warm_start = False
     updates_in_place = True
     handles_constraints = False
+    accepts_semidefinite = False
     default_options = {"rank_tol": 1e-10}
 
     def _setup(self, qp: QPData) -> None:
@@ -80,5 +85,6 @@ class QRBackend(Backend):
         t = time.perf_counter() - t0
         if info != 0 or not np.all(np.isfinite(z)):
             return self._failed(Status.ERROR, f"dtrtrs info={info}", t)
+        data = self._data((g, l, u, lb, ub))
         return Solution(x=z, status=Status.OPTIMAL, raw_status="solved", iterations=0,
-                        objective=objective, solve_time=t)
+                        objective=objective, solve_time=t, data=data)

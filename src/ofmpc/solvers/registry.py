@@ -23,7 +23,8 @@ _BACKENDS: dict[str, tuple[str, str, str | None, str]] = {
 }
 
 #: Order in which a QP backend is chosen when none is named (fastest first, per benchmark).
-QP_PREFERENCE = ("daqp", "proxsuite", "osqp", "clarabel")
+#: Only time-bounded backends: ProxSuite has no time limit (see :func:`backend_notes`).
+QP_PREFERENCE = ("daqp", "osqp", "clarabel")
 
 
 def _installed(package: str | None) -> bool:
@@ -47,6 +48,28 @@ def available_backends(include_qpsolvers: bool = False) -> list[str]:
 
         names += [f"qpsolvers:{s}" for s in sorted(qpsolvers.available_solvers)]
     return names
+
+
+def backend_notes(include_qpsolvers: bool = False) -> dict[str, str]:
+    """Why an installed backend is left out of the default choices, by name.
+
+    Only backends with a reason are listed: one without a default time bound (ProxSuite:
+    ProxQP has no time limit; ``qpsolvers:proxqp`` likewise), or of low accuracy.  The
+    unconstrained ``qr`` backend is listed as such.  :func:`available_backends` keeps
+    returning the plain list of names.
+    """
+    notes: dict[str, str] = {}
+    for name in available_backends(include_qpsolvers):
+        try:
+            backend = get_backend(name)
+        except (BackendNotAvailable, UnknownSolverError) as exc:
+            notes[name] = str(exc)
+            continue
+        if not backend.handles_constraints:
+            notes[name] = f"{name}: unconstrained problems only (the fast path)"
+        elif backend.limitations:
+            notes[name] = backend.limitations
+    return notes
 
 
 def default_qp_backend() -> str | None:
