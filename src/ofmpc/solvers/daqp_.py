@@ -72,6 +72,11 @@ class DAQPBackend(Backend):
     primal_tol, dual_tol
         DAQP's feasibility tolerances (its defaults are 1e-6 and 1e-12; the primal one is
         tightened to 1e-9 here so that limits are met to solver precision).
+    eta_prox
+        DAQP's tolerance of the proximal-point iterations it runs on a singular ``H``
+        (only then): at its default (-1) it stopped after one outer iteration with the
+        objective 2e-6 above the optimum on a rank-1 ``H`` (a hypothesis example of
+        tests/test_solver_kkt.py); at 1e-10 the answer met ``ACCURACY``.
     """
 
     name = "daqp"
@@ -85,6 +90,7 @@ class DAQPBackend(Backend):
         "time_limit": DEFAULT_TIME_LIMIT,
         "primal_tol": 1e-9,
         "dual_tol": 1e-12,
+        "eta_prox": 1e-10,
     }
 
     def _setup(self, qp: QPData) -> None:
@@ -106,6 +112,7 @@ class DAQPBackend(Backend):
             "iter_limit": int(self.options["max_iter"]),
             "primal_tol": float(self.options["primal_tol"]),
             "dual_tol": float(self.options["dual_tol"]),
+            "eta_prox": float(self.options["eta_prox"]),
             "time_limit": self._time_limit,
         }
 

@@ -23,7 +23,8 @@ Option names are the solver's: DAQP's iteration limit is ``iter_limit``, not
 option is set in :data:`SOLVER_DEFAULTS` (1 s, ``DEFAULT_TIME_LIMIT``; HiGHS hung for
 over 90 s on one MPC QP without it), and a solver without one is marked unbounded
 (:attr:`QPSolversBackend.limitations`).  Defaults that differ from the solvers' own, so
-that OPTIMAL answers meet the layer's ``ACCURACY``: OSQP ``eps_abs = eps_rel = 1e-7``
+that OPTIMAL answers meet the layer's ``ACCURACY``: DAQP ``eta_prox = 1e-10`` (see the
+native backend); OSQP ``eps_abs = eps_rel = 1e-7``
 (its 1e-3 left limits violated by 2.4e-3); ProxQP ``eps_abs = 1e-9``, ``eps_rel = 0``
 and the duality gap checked to 1e-9 (without it ProxQP stopped with x off by 4e-5), at
 most 1000 iterations; SCS
@@ -72,6 +73,7 @@ TIME_OPTION: dict[str, str | None] = {
 
 #: Defaults that differ from the solvers' own (see the module docstring).
 SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
+    "daqp": {"eta_prox": 1e-10},
     "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 10000},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True,
                "eps_duality_gap_abs": 1e-9, "max_iter": 1000},
@@ -147,9 +149,12 @@ class QPSolversBackend(Backend):
         if not native:
             G_rows += [self._eye[box_up], -self._eye[box_lo]]
             h_rows += [ub[box_up], -lb[box_lo]]
-        stack = sp.vstack if sp.issparse(C) else np.vstack
-        G, h = stack(G_rows), np.concatenate(h_rows)
-        A, b = (C[eq], u[eq]) if eq.any() else (None, None)
+        if sp.issparse(C):  # qpsolvers takes CSC only
+            G, A = sp.vstack(G_rows, format="csc"), sp.csc_matrix(C[eq])
+        else:
+            G, A = np.vstack(G_rows), C[eq]
+        h = np.concatenate(h_rows)
+        A, b = (A, u[eq]) if eq.any() else (None, None)
         problem = qpsolvers.Problem(self._H, np.asarray(g, dtype=float),
                                     G if h.size else None, h if h.size else None, A, b,
                                     lb=lb if native else None, ub=ub if native else None)
