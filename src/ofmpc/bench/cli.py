@@ -1,7 +1,9 @@
-"""``ofmpc bench``: run the benchmark; ``ofmpc bench report FILE``: re-render a saved run.
+"""``ofmpc bench``: run the benchmark; ``ofmpc bench report FILE``: re-render a saved run;
+``ofmpc bench qp DIR``: time and judge every backend on a folder of QPs (:mod:`.qp`).
 
 Exit status: 0 when every row ran or was skipped (solver not installed), 1 when a row
-failed (its error is in the table and the record), 2 for a usage error.
+failed (its error is in the table and the record; for ``bench qp``: an answer that
+reached the caller as optimal while its residuals refute it), 2 for a usage error.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ examples:
   ofmpc bench --scenario mimo4 --warm --cold    warm and cold start side by side
   ofmpc bench --peers benchmarks/peers          also qpmpc, python-control, CVXPY
   ofmpc bench report run.json --plot run.png
+  ofmpc bench qp benchmarks/qp_set              every backend on a folder of QPs (npz)
 settings: KEY=VALUE[,KEY=VALUE...] is one variant (repeat --settings for several;
   'default' is the empty one); keys fast_path, warm_start, explicit_gain, limit_tol,
   time_limit go to ofmpc.MPC, the others to the solver; 'osqp.eps_abs=1e-6' applies to
@@ -143,7 +146,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     prog.add_argument("--no-progress", action="store_false", dest="progress")
     p.add_argument("--list", action="store_true", help="list scenarios and backends, then exit")
     p.set_defaults(func=main)
-    sub = p.add_subparsers(dest="bench_command", metavar="{report}")
+    sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
     rep = sub.add_parser("report", help="re-render a saved JSON record")
     rep.add_argument("file", help="JSON written by ofmpc bench --json")
     rep.add_argument("--plot", metavar="FILE", help="write the figure (PNG)")
@@ -154,7 +157,56 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--no-samples", action="store_true", help="with --json: leave the per-step samples out"
     )
     rep.set_defaults(func=report_main)
+    qp = sub.add_parser(
+        "qp",
+        help="time and judge every backend on a folder of QPs (qpsolvers npz layout)",
+        description="Each backend on each .npz QP of DIR (qpsolvers' Problem.save layout), "
+        "judged by the residuals the solver layer computes: correct / optimal but wrong / "
+        "honest failure, median solve time.",
+    )
+    qp.add_argument("dir", help="folder of .npz QPs (e.g. benchmarks/qp_set)")
+    qp.add_argument("--backend", action="append", metavar="NAME",
+                    help="backend (repeatable, comma lists); default: every installed one")
+    qp.add_argument("--repeats", type=int, default=3, help="solves per problem (default 3)")
+    qp.add_argument("--accuracy", type=float, default=None,
+                    help="relative residual accuracy (default: the layer's ACCURACY, 1e-6)")
+    qp.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1)")
+    qp.add_argument("--details", action="store_true", help="list every answer not correct")
+    qp.add_argument("--json", metavar="FILE", help="write every outcome (JSON)")
+    qp.set_defaults(func=qp_main)
     return p  # type: ignore[no-any-return]
+
+
+def qp_main(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+
+    from ..solvers.kkt import ACCURACY
+    from . import qp
+
+    try:
+        with _blas_threads(args.threads):
+            outcomes = qp.run_qp_set(args.dir, _backends(args.backend), args.repeats,
+                                     ACCURACY if args.accuracy is None else args.accuracy)
+    except ConfigurationError as exc:
+        print(f"ofmpc bench qp: {exc}", file=sys.stderr)
+        return 2
+    print(qp.table(outcomes, details=args.details))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump([dataclasses.asdict(o) for o in outcomes], fh, indent=1)
+        print(f"record: {args.json}")
+    return 1 if any(o.verdict == "wrong" for o in outcomes) else 0
+
+
+def _blas_threads(threads: int) -> Any:
+    import contextlib
+
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=threads)
 
 
 def _backends(items: list[str] | None) -> list[str] | None:
@@ -266,4 +318,8 @@ def _list() -> int:
         print(f"  group {name}: " + ", ".join(members))
     print("backends known: " + ", ".join(known_backends()))
     print("backends installed: " + ", ".join(available_backends(include_qpsolvers=True)))
+    from ..solvers.registry import backend_notes
+
+    for note in backend_notes(include_qpsolvers=True).values():
+        print(f"  note: {note}")
     return 0

@@ -123,7 +123,10 @@ class Solution:
         data, x = self.data, self.x
         if data is None or x.shape != (data.n,) or not np.isfinite(x).all():
             return None
-        return residuals(data, x, self.y_rows, self.y_box)
+        y, yb = self.y_rows, self.y_box
+        if y is None or yb is None or np.shape(y) != (data.m,) or np.shape(yb) != (data.n,):
+            y = yb = None  # none, or not duals of this problem: estimated
+        return residuals(data, x, y, yb)
 
     def is_optimal(self, eps: float = ACCURACY) -> bool:
         """The residuals are within ``eps`` (relative, :meth:`.kkt.Residuals.within`),
@@ -201,12 +204,20 @@ class Backend(ABC):
     handles_constraints: ClassVar[bool] = True
     #: The backend takes a singular (positive semidefinite) ``H``.
     accepts_semidefinite: ClassVar[bool] = True
+    #: The layer checks every OPTIMAL answer's residuals against :data:`.kkt.ACCURACY`
+    #: and turns a failing one into INACCURATE (x and duals kept); ``verify=`` at
+    #: construction overrides it.  The check costs ~20 us a solve (25 numpy calls), so it
+    #: is off by default where the solve itself takes tens of us and the solver's own
+    #: stopping rule met the accuracy on every test (DAQP, OSQP, QR), and on where it is
+    #: small beside the solve (Clarabel, ProxSuite: hundreds of us; qpsolvers' rebuild).
+    verify_default: ClassVar[bool] = True
     #: Option names with defaults; unknown names are rejected.
     default_options: ClassVar[Mapping[str, Any]] = {}
     #: The pip extra that installs the solver.
     extra: ClassVar[str] = ""
 
-    def __init__(self, **options: Any) -> None:
+    def __init__(self, *, verify: bool | None = None, **options: Any) -> None:
+        self.verify = self.verify_default if verify is None else bool(verify)
         unknown = sorted(set(options) - set(self.default_options))
         if unknown:
             raise InvalidOptionError(
@@ -287,6 +298,12 @@ class Backend(ABC):
             sol = self._judged(sol, step)
         if sol.status is Status.INFEASIBLE:
             sol = self._checked_infeasible(sol)
+        elif self.verify and sol.status is Status.OPTIMAL and not sol.is_optimal(ACCURACY):
+            res = sol.residuals
+            worst = f"{res.worst():.2g}" if res is not None else "not computable"
+            sol = replace(sol, status=Status.INACCURATE,
+                          raw_status=f"{sol.raw_status} (verification: residuals above the layer's "
+                          f"accuracy {ACCURACY:g}: worst {worst})")
         return sol
 
     def _judged(self, sol: Solution, step: tuple[Any, ...]) -> Solution:

@@ -104,12 +104,19 @@ class StepData:
                  *, owner: object = None) -> None:
         self.H, self.C, self.owner = H, C, owner
         self.n, self.m = int(np.shape(g)[0]), int(np.shape(l)[0])
-        self.vec = np.concatenate((g, l, u, lb, ub)).astype(float, copy=False)
+        # [g; lo; hi] with lo = [l; lb], hi = [u; ub]: the stacked rows [C; I]
+        self.vec = np.concatenate((g, l, lb, u, ub)).astype(float, copy=False)
 
     def split(self) -> tuple[np.ndarray, ...]:
         """``(g, l, u, lb, ub)``."""
         n, m, v = self.n, self.m, self.vec
-        return v[:n], v[n:n + m], v[n + m:n + 2 * m], v[n + 2 * m:2 * n + 2 * m], v[2 * n + 2 * m:]
+        k = n + m
+        return v[:n], v[n:k], v[k + n:k + n + m], v[k:k + n], v[k + n + m:]
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(g, lo, hi)`` with ``lo = [l; lb]``, ``hi = [u; ub]``."""
+        n, k, v = self.n, self.n + self.m, self.vec
+        return v[:n], v[n:n + k], v[n + k:]
 
 
 def _parts(y: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float]:
@@ -123,36 +130,55 @@ def _parts(y: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, f
 
 def residuals(data: StepData, x: np.ndarray, y: np.ndarray | None,
               y_box: np.ndarray | None) -> Residuals:
-    """The KKT residuals of ``x`` with duals ``(y, y_box)`` (estimated when ``None``)."""
-    g, l, u, lb, ub = data.split()
-    H, C = data.H, data.C
-    Cx = np.asarray(C @ x).reshape(-1)
+    """The KKT residuals of ``x`` with duals ``(y, y_box)`` (estimated when ``None``).
+
+    Written on the stacked rows ``[C; I]`` with few numpy calls (each costs ~1 us here):
+    about 15 us for a few dozen variables, paid only when asked for.  Non-finite duals
+    give NaN residuals, which no accuracy accepts.
+    """
+    g, lo, hi = data.stacked()
+    H, C, m, n = data.H, data.C, data.m, data.n
+    if n == 0:
+        return Residuals(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, "none")
+    Cx = C @ x
     source = "solver"
     if y is None or y_box is None:
         y, y_box = estimate_duals(data, x, Cx)
-        source = "estimated" if data.m or np.isfinite(lb).any() or np.isfinite(ub).any() else "none"
-    primal = max(0.0, float(np.max(l - Cx, initial=0.0)), float(np.max(Cx - u, initial=0.0)),
-                 float(np.max(lb - x, initial=0.0)), float(np.max(x - ub, initial=0.0)))
-    y, s_rows = _parts(np.asarray(y, dtype=float), l, u)
-    y_box, s_box = _parts(np.asarray(y_box, dtype=float), lb, ub)
-    Hx = np.asarray(H @ x).reshape(-1)
-    Cty = np.asarray(C.T @ y).reshape(-1)
-    dual = float(np.max(np.abs(Hx + g + Cty + y_box), initial=0.0))
-    xHx, gx, sigma = float(x @ Hx), float(g @ x), s_rows + s_box
-    gap = abs(xHx + gx + sigma)
+        source = "estimated" if np.isfinite(lo).any() or np.isfinite(hi).any() else "none"
+    Ax = np.concatenate((Cx, x))
+    w = np.concatenate((y, y_box))
+    pos = (w > 0) & (hi < np.inf)
+    neg = (w < 0) & (lo > -np.inf)
+    w = w * (pos | neg)  # duals on infinite sides dropped
+    sigma = float(np.where(pos, hi, np.where(neg, lo, 0.0)) @ w)
+    Hx = H @ x
+    Cty = C.T @ w[:m]
+    yb = w[m:]
+    stat = Hx + g + Cty + yb
+    k = n + m
+    primal = max(0.0, float(_max(np.concatenate((lo - Ax, Ax - hi)))))
+    # |stat|, |Ax|, |Hx|, |g|, |Cty|, |yb| in one reduction
+    big = abs(np.concatenate((stat, Ax, Hx, g, Cty, yb)))
+    dual, a_x, h_x, g_n, c_y, y_n = _maxat(big, (0, n, n + k, 2 * n + k, 3 * n + k,
+                                                 4 * n + k)).tolist()
+    xHx, gx = float(x @ Hx), float(g @ x)
     return Residuals(
         primal=primal,
         dual=dual,
-        gap=gap,
-        primal_scale=max(_norm(Cx), _norm(x)),
-        dual_scale=max(_norm(Hx), _norm(g), _norm(Cty), _norm(y_box)),
+        gap=abs(xHx + gx + sigma),
+        primal_scale=a_x,
+        dual_scale=max(h_x, g_n, c_y, y_n),
         gap_scale=max(abs(xHx), abs(gx), abs(sigma)),
         duals=source,
     )
 
 
+_maxat = np.maximum.reduceat
+_max = np.maximum.reduce
+
+
 def _norm(v: np.ndarray) -> float:
-    return float(np.max(np.abs(v), initial=0.0))
+    return float(_max(abs(v))) if v.size else 0.0
 
 
 def estimate_duals(data: StepData, x: np.ndarray,

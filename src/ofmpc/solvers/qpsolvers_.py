@@ -102,13 +102,13 @@ class QPSolversBackend(Backend):
     handles_constraints = True
     extra = "qpsolvers"
 
-    def __init__(self, solver: str, **options: Any) -> None:
+    def __init__(self, solver: str, *, verify: bool | None = None, **options: Any) -> None:
         installed = sorted(qpsolvers.available_solvers)
         if solver not in installed:
             raise UnknownSolverError(
                 f"qpsolvers has no installed solver {solver!r}; installed: {installed}"
             )
-        super().__init__()  # no named options to validate: all are passed through
+        super().__init__(verify=verify)  # no named options to validate: all go through
         self.solver = solver
         timed = TIME_OPTION.get(solver)
         defaults = {timed: DEFAULT_TIME_LIMIT} if timed else {}
