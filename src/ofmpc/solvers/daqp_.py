@@ -5,12 +5,18 @@ in its workspace and ``solve()`` starts from the previous working set (a hot sta
 no initial guess is passed and :attr:`DAQPBackend.supports_warm_start` is False.
 
 Constraints: DAQP reads the first ``n`` bounds as simple bounds on ``z`` and the rest as
-the rows of ``C``, so ``bupper = [ub; u]`` and ``blower = [lb; l]``; infinite entries are
-native.
+the rows of ``C``, so ``bupper = [ub; u]`` and ``blower = [lb; l]``; infinite entries and
+equal bounds (equality rows) are native.  A sparse ``H`` or ``C`` is densified.  A
+positive semidefinite ``H`` is accepted: DAQP regularises a singular one itself (its
+``eps_prox`` default, "automatic").  Time-bounded by default (``time_limit = 1`` s).
+
+Duals: ``info["lam"]`` (box first, then the rows), the layer's convention.  DAQP gives
+no certificate of infeasibility (``lam`` is zero at exit flag -1), so its "infeasible"
+comes back INACCURATE, marked unverified, x all NaN.
 
 Status map (exit flags): ``1`` optimal -> OPTIMAL; ``2`` soft optimal (optimal with soft
 constraints relaxed; no constraint is declared soft here, so this is unexpected) ->
-INACCURATE; ``-1`` -> INFEASIBLE (an active-set certificate); ``-4`` -> ITERATION_LIMIT;
+INACCURATE; ``-1`` -> INACCURATE (infeasible, unverified); ``-4`` -> ITERATION_LIMIT;
 ``-7`` -> TIME_LIMIT; ``-2`` cycling, ``-3`` unbounded, ``-5`` nonconvex, ``-6``
 overdetermined initial set, ``-8`` unsupported and anything else -> ERROR.  At a failed
 exit DAQP's iterate was seen violating bounds by about 500, so ``x`` is never returned
@@ -28,7 +34,16 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import Backend, QPData, Solution, Status, checked_hessian, describe, step_data_error
+from .base import (
+    DEFAULT_TIME_LIMIT,
+    Backend,
+    QPData,
+    Solution,
+    Status,
+    checked_data,
+    describe,
+    step_data_error,
+)
 
 _STATUS = {
     1: (Status.OPTIMAL, "optimal"),
@@ -57,6 +72,11 @@ class DAQPBackend(Backend):
     primal_tol, dual_tol
         DAQP's feasibility tolerances (its defaults are 1e-6 and 1e-12; the primal one is
         tightened to 1e-9 here so that limits are met to solver precision).
+    eta_prox
+        DAQP's tolerance of the proximal-point iterations it runs on a singular ``H``
+        (only then): at its default (-1) it stopped after one outer iteration with the
+        objective 2e-6 above the optimum on a rank-1 ``H`` (a hypothesis example of
+        tests/test_solver_kkt.py); at 1e-10 the answer met ``ACCURACY``.
     """
 
     name = "daqp"
@@ -65,15 +85,17 @@ class DAQPBackend(Backend):
     supports_time_limit = True
     handles_constraints = True
     extra = "daqp"
+    verify_default = False  # exact method (see Backend.verify_default)
     default_options = {
         "max_iter": 10000,
-        "time_limit": None,
+        "time_limit": DEFAULT_TIME_LIMIT,
         "primal_tol": 1e-9,
         "dual_tol": 1e-12,
+        "eta_prox": 1e-10,
     }
 
     def _setup(self, qp: QPData) -> None:
-        H = checked_hessian(qp, self.name)
+        H, C = checked_data(qp, self.name)
         n, m = qp.n, qp.m
         self._n, self._m = n, m
         self._bu = np.empty(n + m)
@@ -84,13 +106,14 @@ class DAQPBackend(Backend):
         self._time_limit = self._limit(None)
         self._model = daqp.Model()
         flag, _ = self._model.setup(np.ascontiguousarray(H), np.array(qp.g, dtype=float),
-                                    np.ascontiguousarray(qp.C, dtype=float), self._bu, self._bl)
+                                    C, self._bu, self._bl)
         if flag < 0:
             raise RuntimeError(f"daqp: Model.setup failed with exit flag {flag}")
         self._model.settings = {
             "iter_limit": int(self.options["max_iter"]),
             "primal_tol": float(self.options["primal_tol"]),
             "dual_tol": float(self.options["dual_tol"]),
+            "eta_prox": float(self.options["eta_prox"]),
             "time_limit": self._time_limit,
         }
 
@@ -134,5 +157,8 @@ class DAQPBackend(Backend):
         status, text = _STATUS.get(int(exitflag), (Status.ERROR, "unknown exit flag"))
         if exitflag < 0:
             self._reset = True
+        lam = info.get("lam") if exitflag > 0 else None  # -1: no certificate (see above)
+        n = self._n
         return self._finish(x, status, f"{text} (exitflag {int(exitflag)})",
-                            int(info.get("iterations", 0)), g, t)
+                            int(info.get("iterations", 0)), g, t,
+                            None if lam is None else lam[n:], None if lam is None else lam[:n])
