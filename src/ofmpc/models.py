@@ -35,7 +35,15 @@ class ARXModel:
         ``[B_1, ..., B_m]`` (each ``ny x nu``) of eq. (4), or arrays of shape
         ``(n, ny, ny)`` and ``(m, ny, nu)``.
     dt
-        Sampling period in seconds.
+        Sampling period, in ``time_unit``.
+    input_names, output_names
+        Names of the input and output channels, one per channel (``nu`` and ``ny``
+        strings), used by figures, :class:`~ofmpc.Trajectory` and
+        :meth:`~ofmpc.Trajectory.to_pandas`.  A name may carry its unit, as in
+        ``"position [mm]"``.  Default: ``u1, u2, ...`` and ``y1, y2, ...``.
+    time_unit
+        Unit of ``dt`` and of time in figures (``"s"`` by default; ``"min"``, ``"ms"``,
+        ...).  The library never converts it: signals of time are evaluated in it.
 
     Examples
     --------
@@ -44,6 +52,13 @@ class ARXModel:
     >>> model = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
     >>> model.n, model.ny, model.nu
     (2, 1, 1)
+
+    Channel names (with units) and the time unit, for figures and tables:
+
+    >>> heater = ARXModel(a=[-0.9], b=[0.2], dt=0.5, time_unit="min",
+    ...                   input_names=["power [kW]"], output_names=["temperature [degC]"])
+    >>> heater.output_names, heater.time_unit
+    (('temperature [degC]',), 'min')
     """
 
     def __init__(
@@ -54,6 +69,9 @@ class ARXModel:
         A: Any = None,
         B: Any = None,
         dt: float = 1.0,
+        input_names: Sequence[str] | None = None,
+        output_names: Sequence[str] | None = None,
+        time_unit: str = "s",
     ) -> None:
         siso = a is not None or b is not None
         mimo = A is not None or B is not None
@@ -88,21 +106,51 @@ class ARXModel:
         self.A.setflags(write=False)
         self.B.setflags(write=False)
         self.dt = positive_float(dt, "dt")
+        self.input_names = channel_names(input_names, self.nu, "u", "input_names")
+        self.output_names = channel_names(output_names, self.ny, "y", "output_names")
+        if not isinstance(time_unit, str) or not time_unit.strip():
+            raise ConfigurationError(
+                f"time_unit: expected a non-empty string such as 's' or 'min', found "
+                f"{time_unit!r}"
+            )
+        self.time_unit = time_unit
 
     # -- construction ---------------------------------------------------------------
     @classmethod
-    def from_control(cls, sys: Any, dt: float | None = None, delay: Any = None) -> ARXModel:
+    def from_control(
+        cls,
+        sys: Any,
+        dt: float | None = None,
+        delay: Any = None,
+        *,
+        input_names: Sequence[str] | None = None,
+        output_names: Sequence[str] | None = None,
+        time_unit: str = "s",
+    ) -> ARXModel:
         """Convert a python-control ``TransferFunction`` or ``StateSpace``.
 
         A continuous system is discretised by zero-order hold at ``dt``; a discrete one
         is taken as it is.  MIMO transfer functions get a common denominator per output
         row.  ``delay`` adds input dead time in samples (an int, one per input, or one
-        per element) as leading zero ``B`` coefficients.
+        per element) as leading zero ``B`` coefficients.  ``input_names``,
+        ``output_names`` and ``time_unit`` are as in :class:`ARXModel`; names default
+        to the system's own signal names when python-control has non-default ones.
         """
         from .conversion import arx_from_control
 
         A, B, sample = arx_from_control(sys, dt=dt, delay=delay)
-        return cls(A=A, B=B, dt=sample)
+        if input_names is None:
+            input_names = _control_names(sys, "input_labels", "u")
+        if output_names is None:
+            output_names = _control_names(sys, "output_labels", "y")
+        return cls(
+            A=A,
+            B=B,
+            dt=sample,
+            input_names=input_names,
+            output_names=output_names,
+            time_unit=time_unit,
+        )
 
     def with_delay(self, delay: int | Sequence[int]) -> ARXModel:
         """The same model with ``delay`` extra samples of input dead time (per input or all)."""
@@ -112,7 +160,19 @@ class ARXModel:
         B = np.zeros((self.n + int(d.max()), self.ny, self.nu))
         for j, dj in enumerate(d):
             B[dj : dj + self.n, :, j] = self.B[:, :, j]
-        return ARXModel(A=np.array(self.A), B=B, dt=self.dt)
+        return ARXModel(A=np.array(self.A), B=B, dt=self.dt, **self.metadata())
+
+    def metadata(self) -> dict[str, Any]:
+        """``input_names``, ``output_names`` and ``time_unit`` as keyword arguments.
+
+        For building a related model with the same channel names:
+        ``ARXModel(A=..., B=..., dt=model.dt, **model.metadata())``.
+        """
+        return {
+            "input_names": self.input_names,
+            "output_names": self.output_names,
+            "time_unit": self.time_unit,
+        }
 
     # -- properties -----------------------------------------------------------------
     @property
@@ -122,10 +182,12 @@ class ARXModel:
 
     @property
     def ny(self) -> int:
+        """Number of outputs."""
         return int(self.A.shape[1])
 
     @property
     def nu(self) -> int:
+        """Number of inputs."""
         return int(self.B.shape[2])
 
     @property
@@ -165,6 +227,7 @@ class ARXModel:
         return np.linalg.eigvals(comp)
 
     def is_stable(self, margin: float = 0.0) -> bool:
+        """True when every pole lies inside the circle of radius ``1 - margin``."""
         return bool(np.all(np.abs(self.poles()) < 1.0 - margin))
 
     # -- simulation -----------------------------------------------------------------
@@ -207,6 +270,34 @@ class ARXModel:
         if self.ny == self.nu == 1:
             return f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}, dt={self.dt})"
         return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}, dt={self.dt})"
+
+
+def channel_names(
+    names: Sequence[str] | None, size: int, prefix: str, name: str
+) -> tuple[str, ...]:
+    """Validated channel names: ``size`` distinct non-empty strings, or the default
+    ``prefix1 .. prefix{size}`` when ``names`` is ``None``."""
+    if names is None:
+        return tuple(f"{prefix}{j + 1}" for j in range(size))
+    if isinstance(names, str):
+        names = [names]
+    out = tuple(names)
+    if len(out) != size:
+        raise DimensionError(f"{name}: expected {size} names (one per channel), found {len(out)}")
+    for item in out:
+        if not isinstance(item, str) or not item.strip():
+            raise ConfigurationError(f"{name}: expected non-empty strings, found {item!r}")
+    if len(set(out)) != size:
+        raise ConfigurationError(f"{name}: expected distinct names, found {list(out)}")
+    return out
+
+
+def _control_names(sys: Any, attr: str, prefix: str) -> list[str] | None:
+    """python-control's signal names unless they are its defaults (``u[0]``, ``y[0]``)."""
+    labels = list(getattr(sys, attr, None) or [])
+    if not labels or all(lab == f"{prefix}[{j}]" for j, lab in enumerate(labels)):
+        return None
+    return [str(lab) for lab in labels]
 
 
 def _past(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
