@@ -12,31 +12,60 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import as_float_array
+from ._validation import as_float_array, finite
 from .exceptions import ConfigurationError, DimensionError
 
 
 class Signal:
-    """A vector-valued function of time ``t`` (seconds)."""
+    """A vector-valued function of time ``t`` (in the model's time unit, seconds by default).
+
+    Parameters
+    ----------
+    fn
+        ``t -> value`` (a scalar or a per-channel vector).
+    size
+        Number of channels, when known.
+    label
+        A short description for ``repr``.
+    length
+        Number of samples when the signal was built from an array of per-sample values
+        (:func:`as_signal`); ``None`` for a function of time.  After its last sample
+        such a signal holds the last value; :func:`~ofmpc.simulate` refuses a record
+        shorter than the run unless told ``hold_last=True``.
+    """
 
     def __init__(
-        self, fn: Callable[[float], Any], size: int | None = None, label: str = ""
+        self,
+        fn: Callable[[float], Any],
+        size: int | None = None,
+        label: str = "",
+        length: int | None = None,
     ) -> None:
         self._fn = fn
         self.size = size
         self.label = label
+        self.length = length
 
     def __call__(self, t: float) -> np.ndarray:
+        """The value at time ``t``, a 1-D float array."""
         return np.atleast_1d(np.asarray(self._fn(t), dtype=float))
 
     def __add__(self, other: Any) -> Signal:
         o = as_signal(other)
-        return Signal(lambda t: self(t) + o(t), self.size, f"{self.label} + {o.label}")
+        known = [n for n in (self.length, o.length) if n is not None]
+        return Signal(
+            lambda t: self(t) + o(t),
+            self.size,
+            f"{self.label} + {o.label}",
+            length=min(known) if known else None,
+        )
 
     __radd__ = __add__
 
     def __mul__(self, gain: float) -> Signal:
-        return Signal(lambda t: gain * self(t), self.size, f"{gain} * {self.label}")
+        return Signal(
+            lambda t: gain * self(t), self.size, f"{gain} * {self.label}", length=self.length
+        )
 
     __rmul__ = __mul__
 
@@ -50,7 +79,7 @@ class Signal:
 
 def constant(value: Any) -> Signal:
     """A constant (scalar or per-channel)."""
-    v = np.atleast_1d(as_float_array(value, "value"))
+    v = np.atleast_1d(finite(as_float_array(value, "value"), "value"))
     return Signal(lambda t: v, v.size, f"constant({v.tolist()})")
 
 
@@ -59,12 +88,20 @@ def steps(times: Sequence[float], levels: Sequence[Any], initial: Any = 0.0) -> 
     t_arr = as_float_array(times, "times").reshape(-1)
     if np.any(np.diff(t_arr) < 0):
         raise ConfigurationError(f"times: expected non-decreasing switching times, found {t_arr}")
-    lv = [np.atleast_1d(as_float_array(x, "levels")) for x in levels]
+    if not np.all(np.isfinite(t_arr)):
+        raise ConfigurationError(f"times: expected finite switching times, found {t_arr}")
+    lv = [np.atleast_1d(finite(as_float_array(x, "levels"), "levels")) for x in levels]
     if len(lv) != t_arr.size:
         raise DimensionError(
             f"levels: expected {t_arr.size} levels (one per time), found {len(lv)}"
         )
-    init = np.atleast_1d(as_float_array(initial, "initial"))
+    init = np.atleast_1d(finite(as_float_array(initial, "initial"), "initial"))
+    sizes = {v.size for v in [init, *lv]} - {1}
+    if len(sizes) > 1:
+        raise DimensionError(
+            f"levels: expected the same number of channels in initial and every level "
+            f"(or scalars), found sizes {[v.size for v in [init, *lv]]}"
+        )
 
     def fn(t: float) -> np.ndarray:
         i = int(np.searchsorted(t_arr, t + 1e-9 * max(1.0, abs(t)), side="right"))
@@ -105,8 +142,10 @@ def sinusoid(
 
 
 def ramp(slope: Any, start: float = 0.0, stop: float = np.inf) -> Signal:
-    """Zero until ``start``, then rising by ``slope`` per second until ``stop``, then held."""
-    sl = np.atleast_1d(as_float_array(slope, "slope"))
+    """Zero until ``start``, then rising by ``slope`` per time unit until ``stop``, then held."""
+    sl = np.atleast_1d(finite(as_float_array(slope, "slope"), "slope"))
+    if not stop >= start:
+        raise ConfigurationError(f"ramp: expected start <= stop, found start={start}, stop={stop}")
     return Signal(lambda t: sl * (min(max(t, start), stop) - start), sl.size, "ramp")
 
 
@@ -114,10 +153,22 @@ def as_signal(
     value: Any, dt: float | None = None, name: str = "signal", size: int | None = None
 ) -> Signal:
     """A :class:`Signal` from a Signal, callable, constant, or an array of per-sample values
-    (row ``k`` at ``t = k dt``, the last row held).
+    (row ``k`` at ``t = k dt``, the last row held; :attr:`Signal.length` says how many).
 
     A 1-D array is per-sample values of a single channel, unless ``size`` (the number of
     channels) is greater than one and equals its length: then it is a per-channel constant.
+
+    Parameters
+    ----------
+    value
+        A :class:`Signal`, a callable ``t -> value``, ``None`` (zero), a constant (scalar
+        or per-channel vector) or an array of samples, shape ``(K,)`` or ``(K, size)``.
+    dt
+        Sampling period of an array of samples.
+    name
+        Name of the argument, for error messages.
+    size
+        Number of channels expected (disambiguates a 1-D array, see above).
     """
     if isinstance(value, Signal):
         return value
@@ -125,7 +176,7 @@ def as_signal(
         return constant(0.0)
     if callable(value):
         return Signal(value)
-    arr = as_float_array(value, name)
+    arr = finite(as_float_array(value, name), name)
     per_channel = size is not None and size > 1 and arr.shape == (size,)
     if arr.ndim <= 1 and (arr.ndim == 0 or dt is None or per_channel):
         return constant(arr)
@@ -137,4 +188,4 @@ def as_signal(
         k = min(int(round(t / dt)), samples.shape[0] - 1)
         return samples[max(k, 0)]
 
-    return Signal(fn, samples.shape[1], f"samples{samples.shape}")
+    return Signal(fn, samples.shape[1], f"samples{samples.shape}", length=samples.shape[0])

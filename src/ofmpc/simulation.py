@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import control
 import numpy as np
 
-from ._validation import positive_int
-from .exceptions import DimensionError
+from ._validation import as_float_array, finite, positive_int
+from .exceptions import ConfigurationError, DimensionError
+from .limits import Limits
+from .models import ARXModel
 from .plants import as_plant
-from .signals import as_signal
+from .signals import Signal, as_signal
 from .trajectory import Trajectory
 
 
@@ -26,8 +29,13 @@ def simulate(
     u0: Any = None,
     preview: bool = False,
     reset: bool = True,
+    hold_last: bool = False,
 ) -> Trajectory:
     """Run ``controller`` against ``plant`` for ``steps`` samples.
+
+    At each sample ``k`` the plant's output (plus the output disturbance and the noise)
+    goes to ``controller.step(y_k, w_k)``; the returned ``u_k`` (plus the input
+    disturbance) is held over ``[t_k, t_{k+1})``.
 
     Parameters
     ----------
@@ -38,40 +46,75 @@ def simulate(
         An :class:`~ofmpc.ARXModel` (a different one than the controller's model gives
         model mismatch), a python-control ``StateSpace``/``TransferFunction`` (a continuous
         one is simulated exactly between samples, by zero-order hold), or a
-        :class:`~ofmpc.plants.Plant`.
+        :class:`~ofmpc.plants.Plant`.  A discrete plant must have the controller's
+        sampling period.
     steps
         Number of samples.
     reference, input_disturbance, output_disturbance
         Signals of time (see :mod:`ofmpc.signals`), constants or per-sample arrays.  The
         input disturbance adds to the plant input, the output disturbance to its output.
+        An array of samples must cover the run (at least ``steps`` rows), unless
+        ``hold_last=True``.
     noise
-        Standard deviation of white measurement noise (scalar or per output); ``None``: none.
+        Standard deviation (``>= 0``) of white measurement noise, scalar or per output;
+        ``None``: none.
     seed
         Seed of the noise generator.
     u0
-        Initial input; plant and controller start at rest at ``u0`` (zeros by default).
+        Initial input (scalar or per input); plant and controller start at rest at
+        ``u0`` (zeros by default).
     preview
-        Give the controller the reference preview ``w_{k+1} .. w_{k+N}`` instead of ``w_k``.
+        Give the controller the reference preview ``w_{k+1} .. w_{k+N}`` instead of
+        ``w_k``.  Near the end of the run the preview reaches past the last step; an
+        array reference holds its last sample there.
     reset
         Reset the controller first (bumpless start at the first measurement).
+    hold_last
+        Accept signal arrays shorter than the run and hold their last sample to the end.
+        Off by default: a short array is more often a mistake (a wrong ``steps`` or a
+        wrong ``dt``) than an intent.
+
+    Returns
+    -------
+    Trajectory
+        The record, with the channel names and time unit of the controller's model and
+        the controller's limits (for figures).
+
+    Raises
+    ------
+    ConfigurationError
+        The controller is not one, the plant's sampling period differs from the
+        controller's, ``noise`` is negative, or a signal array is shorter than the run.
+    DimensionError
+        Plant, signals, ``noise`` or ``u0`` have the wrong number of channels.
+
+    Examples
+    --------
+    >>> import control, ofmpc
+    >>> model = ofmpc.ARXModel.from_control(control.tf([1], [1, 2, 1]), dt=0.1)
+    >>> traj = ofmpc.simulate(ofmpc.MPC(model, N=10, Qu=0.1), model, 200, reference=1.0)
+    >>> bool(abs(traj.e[-1, 0]) < 1e-6)
+    True
     """
+    _check_controller(controller)
     steps = positive_int(steps, "steps")
     dt = float(getattr(controller, "dt", None) or controller.model.dt)  # AdaptiveMPC has dt
     ny, nu = controller.ny, controller.nu
+    model = getattr(controller, "model", None)
+    unit = str(getattr(model, "time_unit", "s"))
+    _check_plant_dt(plant, dt, unit)
     sim_plant = as_plant(plant, dt)
     if (sim_plant.ny, sim_plant.nu) != (ny, nu):
         raise DimensionError(
             f"plant: expected {ny} outputs and {nu} inputs as the controller, found "
             f"{sim_plant.ny} and {sim_plant.nu}"
         )
-    ref = as_signal(reference, dt, "reference", size=ny)
-    d_in = as_signal(input_disturbance, dt, "input_disturbance", size=nu)
-    d_out = as_signal(output_disturbance, dt, "output_disturbance", size=ny)
+    ref = _signal(reference, dt, "reference", ny, steps, hold_last)
+    d_in = _signal(input_disturbance, dt, "input_disturbance", nu, steps, hold_last)
+    d_out = _signal(output_disturbance, dt, "output_disturbance", ny, steps, hold_last)
+    sigma = _noise(noise, ny)
+    u_init = np.zeros(nu) if u0 is None else _channels(u0, nu, "u0")
     rng = np.random.default_rng(seed)
-    sigma = None if noise is None else np.broadcast_to(np.asarray(noise, dtype=float), (ny,))
-    u_init = (
-        np.zeros(nu) if u0 is None else np.broadcast_to(np.asarray(u0, dtype=float), (nu,)).copy()
-    )
     sim_plant.reset(u_init)
     if reset:
         controller.reset(u=u_init)
@@ -123,5 +166,103 @@ def simulate(
         solve_time=solve_time,
         step_time=step_time,
         cost=cost,
+        input_names=_names(model, "input_names", nu),
+        output_names=_names(model, "output_names", ny),
+        time_unit=unit,
+        limits=_limits(controller),
         **out,
     )
+
+
+def _check_controller(controller: Any) -> None:
+    """A clear error for a plant or a model given where the controller belongs."""
+    if callable(getattr(controller, "step", None)) and hasattr(controller, "last"):
+        return
+    found = type(controller).__name__
+    hint = ""
+    if isinstance(controller, (ARXModel, control.LTI)) or hasattr(controller, "advance"):
+        hint = (
+            "; the first argument is the controller, the second the plant: "
+            "simulate(ofmpc.MPC(model, N=...), plant, steps)"
+        )
+    raise ConfigurationError(
+        f"controller: expected an ofmpc.MPC (or any object with step(y, w) and last), "
+        f"found {found}{hint}"
+    )
+
+
+def _check_plant_dt(plant: Any, dt: float, unit: str) -> None:
+    """Refuse a sampled plant whose period is not the controller's, saying what to do."""
+    if isinstance(plant, control.LTI):
+        if not control.isdtime(plant, strict=True) or plant.dt is True:
+            return  # continuous (discretised at dt) or unspecified period (taken as dt)
+        plant_dt = float(plant.dt)
+    elif isinstance(getattr(plant, "dt", None), (int, float, np.floating)):
+        plant_dt = float(plant.dt)
+    else:
+        return  # as_plant gives its own error
+    if np.isclose(plant_dt, dt, rtol=1e-9, atol=0.0):
+        return
+    raise ConfigurationError(
+        f"plant: sampled every {plant_dt:g} {unit}, the controller every {dt:g} {unit}; "
+        f"simulate runs both on the controller's period. Give the plant as a continuous-time "
+        f"system (simulate discretises it exactly at {dt:g} {unit}), or build the "
+        f"controller's model at the plant's period (e.g. "
+        f"ARXModel.from_control(sys, dt={plant_dt:g}))"
+    )
+
+
+def _signal(
+    value: Any, dt: float, name: str, size: int, steps: int, hold_last: bool
+) -> Signal:
+    sig = as_signal(value, dt, name, size=size)
+    if sig.length is not None and sig.length < steps and not hold_last:
+        raise ConfigurationError(
+            f"{name}: an array of {sig.length} samples for a run of {steps} steps; give at "
+            f"least {steps} samples (row k is the value at t = k dt), or hold_last=True to "
+            f"hold the last sample to the end of the run"
+        )
+    try:
+        first = sig(0.0)
+    except Exception as exc:  # a user's callable: say which argument failed
+        raise ConfigurationError(f"{name}: evaluating the signal at t = 0 failed: {exc}") from exc
+    if first.ndim != 1 or first.size not in (1, size):
+        expected = "one value per sample" if size == 1 else f"1 or {size} values per sample"
+        raise DimensionError(
+            f"{name}: expected {expected} (the controller's channels), found shape "
+            f"{first.shape}"
+        )
+    return sig
+
+
+def _channels(value: Any, size: int, name: str) -> np.ndarray:
+    arr = finite(as_float_array(value, name), name)
+    if arr.ndim == 0 or arr.shape == (1,):
+        return np.full(size, float(arr.reshape(-1)[0]))
+    if arr.shape != (size,):
+        raise DimensionError(f"{name}: expected a scalar or shape ({size},), found {arr.shape}")
+    return arr
+
+
+def _noise(noise: Any, ny: int) -> np.ndarray | None:
+    if noise is None:
+        return None
+    sigma = _channels(noise, ny, "noise")
+    if np.any(sigma < 0):
+        raise ConfigurationError(
+            f"noise: expected a standard deviation >= 0 (scalar or one per output), found "
+            f"{noise!r}"
+        )
+    return None if not np.any(sigma) else sigma
+
+
+def _names(model: Any, attr: str, size: int) -> tuple[str, ...]:
+    names = tuple(getattr(model, attr, None) or ())
+    return names if len(names) == size else ()
+
+
+def _limits(controller: Any) -> Limits | None:
+    lim = getattr(controller, "limits", None)
+    if lim is None:
+        lim = getattr(getattr(controller, "mpc", None), "limits", None)  # AdaptiveMPC
+    return lim if isinstance(lim, Limits) else None
