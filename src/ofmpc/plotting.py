@@ -34,7 +34,7 @@ PANELS = {
     "e": "tracking error e = w - y",
     "d": "input and output disturbances",
 }
-_LIMIT_STYLE = {"ls": "--", "lw": 0.9, "alpha": 0.9}
+_LIMIT_STYLE: dict[str, Any] = {"ls": "--", "lw": 0.9, "alpha": 0.9}
 
 
 def _pyplot() -> Any:
