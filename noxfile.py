@@ -1,4 +1,4 @@
-"""nox sessions: tests, lint, typecheck, bench, examples."""
+"""nox sessions: tests, lint, typecheck, bench, examples, docs."""
 
 import nox
 
@@ -36,3 +36,11 @@ def examples(session: nox.Session) -> None:
     session.install(".[all]")
     for script in sorted(__import__("pathlib").Path("examples").glob("*.py")):
         session.run("python", str(script), "--out", "out/examples")
+
+
+@nox.session
+def docs(session: nox.Session) -> None:
+    """Build the HTML documentation, warnings as errors (runs the gallery: about 20 s)."""
+    session.install(".[all,docs]")
+    session.env.update({"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
+    session.run("sphinx-build", "-W", "-b", "html", "docs", "docs/_build/html", *session.posargs)

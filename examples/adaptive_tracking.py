@@ -1,4 +1,8 @@
-"""Adaptive offset-free MPC on a drifting plant (the paper's Sec. VI, issue 7).
+"""
+Adaptive offset-free MPC on a drifting plant
+============================================
+
+The paper's Sec. VI suggests an adaptive realisation with on-line identification.
 
 The plant is the paper's ``1 / (s^2 + 2 s + 1)`` (eq. (33)) written as ``K / (tau s + 1)^2``;
 between 40 s and 80 s its gain ``K`` drifts from 1 to 0.5 and its time constant ``tau``
@@ -16,7 +20,9 @@ adaptive one does not.  The estimates move in steps at the set-point changes: th
 when the closed loop is excited (at rest the data carry no information and the
 estimator's wind-up guard holds its covariance).  Run::
 
-    python examples/adaptive_tracking.py --out out/adaptive_tracking.png
+    python examples/adaptive_tracking.py --out out/adaptive
+
+writes ``out/adaptive/adaptive_tracking.png``.
 """
 
 from __future__ import annotations
@@ -133,15 +139,15 @@ def plot(res: dict, path: Path) -> None:
         a.axvspan(*DRIFT, color="orange", alpha=0.1)
         a.set_title(title, fontsize=9)
         a.legend(fontsize=8, loc="upper right")
-    ax[-1].set_xlabel("t [s]")
+    ax[-1].set_xlabel(f"t [{PAPER_MODEL.time_unit}]")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("out/adaptive_tracking.png"))
+    parser = argparse.ArgumentParser(description="Adaptive offset-free MPC, drifting plant")
+    parser.add_argument("--out", type=Path, default=Path("out/adaptive"), help="output directory")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--noise", type=float, default=1e-4, help="measurement noise std")
     args = parser.parse_args()
@@ -153,8 +159,8 @@ def main() -> None:
     print(f"adaptive: {amp.rebuilds} model rebuilds in {amp.checks} checks, "
           f"{amp.rejected} estimates rejected; final estimate {np.round(ad['theta'][-1], 5)}, "
           f"true {np.round(res['truth'][-1], 5)}")
-    plot(res, args.out)
-    print(f"figure: {args.out}")
+    plot(res, args.out / "adaptive_tracking.png")
+    print(f"figure: {args.out / 'adaptive_tracking.png'}")
 
 
 if __name__ == "__main__":

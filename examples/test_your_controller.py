@@ -1,7 +1,12 @@
-"""Check your own model and tuning with ofmpc's property harness, in a few lines of pytest.
+"""
+Test your own controller
+========================
+
+Check your own model and tuning with ofmpc's property harness, in a few lines of pytest.
+Run it with::
 
     pip install "ofmpc[test,daqp]"
-    pytest examples/test_your_controller.py          # or: python examples/test_your_controller.py
+    pytest examples/test_your_controller.py    # or: python examples/test_your_controller.py
 
 Replace the four definitions under "your set-up" by yours.  Every ``inv.assert_*`` raises
 an ``AssertionError`` that names the step and the numbers when the property fails.

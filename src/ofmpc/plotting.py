@@ -152,7 +152,8 @@ def plot_trajectory(
             for j, name in enumerate(in_names):
                 ax.plot(t_hold, _hold(traj.input_disturbance[mask, j]), "--",
                         drawstyle="steps-post", lw=1.0, color=_color(j, len(in_names)),
-                        label=f"d_in {name}")
+                        label=_label("d", name, len(in_names)) if len(in_names) == 1
+                        else f"d_in {name}")
             for j, name in enumerate(out_names):
                 if np.any(traj.output_disturbance[:, j]):
                     ax.plot(t, traj.output_disturbance[mask, j], ":", lw=1.2,
