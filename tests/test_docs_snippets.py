@@ -156,3 +156,31 @@ def test_docs_build_without_warnings(tmp_path):
     )
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert (tmp_path / "html" / "auto_examples" / "index.html").exists()
+
+
+OWNED_DOCUMENTED = ("models.py", "plotting.py", "signals.py", "simulation.py", "trajectory.py")
+
+
+@pytest.mark.parametrize("name", OWNED_DOCUMENTED)
+def test_public_definitions_have_docstrings(name):
+    """Every public module, class, function and method of these modules is documented."""
+    import ast
+
+    path = ROOT / "src" / "ofmpc" / name
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    missing = [] if ast.get_docstring(tree) else ["module"]
+
+    def visit(body, prefix):
+        for node in body:
+            if not isinstance(node, (ast.FunctionDef, ast.ClassDef)) or node.name.startswith("_"):
+                continue
+            decorators = {getattr(d, "id", getattr(d, "attr", "")) for d in node.decorator_list}
+            if decorators & {"overload", "setter"}:
+                continue
+            if not ast.get_docstring(node):
+                missing.append(f"{prefix}{node.name} (line {node.lineno})")
+            if isinstance(node, ast.ClassDef):
+                visit(node.body, f"{node.name}.")
+
+    visit(tree.body, "")
+    assert not missing, f"{name}: undocumented public definitions: {missing}"

@@ -160,12 +160,39 @@ def plot_trajectory(
                             color=_color(j, len(out_names)), label=f"d_out {name}")
             ax.set_ylabel("d")
         ax.grid(True, alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)  # absolute values on the axis
         _legend(ax)
     axes[-1].set_xlabel(f"t [{traj.time_unit}]")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
     return fig if path is None else _save(plt, fig, path)
+
+
+@overload
+def plot_step(
+    step: Any,
+    path: None = None,
+    *,
+    model: Any = None,
+    limits: Limits | None = None,
+    past: Trajectory | None = None,
+    past_steps: int | None = None,
+    title: str = "",
+) -> Figure: ...
+
+
+@overload
+def plot_step(
+    step: Any,
+    path: str | Path,
+    *,
+    model: Any = None,
+    limits: Limits | None = None,
+    past: Trajectory | None = None,
+    past_steps: int | None = None,
+    title: str = "",
+) -> Path: ...
 
 
 def plot_step(
@@ -177,7 +204,7 @@ def plot_step(
     past: Trajectory | None = None,
     past_steps: int | None = None,
     title: str = "",
-) -> Any:
+) -> Path | Figure:
     """Draw what one control step planned: the past, the plan, the predicted outputs.
 
     Three panels over ``t_k - past .. t_k + N dt``: outputs (past measurements, the
@@ -230,8 +257,12 @@ def plot_step(
     y_pred, plan = np.asarray(info.y_pred), np.asarray(info.plan)
     N, ny = y_pred.shape
     Nu, nu = plan.shape
-    dt = float(getattr(model, "dt", None) or (past.dt if past is not None else 1.0))
-    unit = getattr(model, "time_unit", None) or (past.time_unit if past is not None else "")
+    if getattr(model, "dt", None):
+        dt, unit = float(model.dt), str(getattr(model, "time_unit", "s"))
+    elif past is not None:
+        dt, unit = past.dt, past.time_unit
+    else:
+        dt, unit = 1.0, ""  # the time axis in samples
     out_names = _names(model, "output_names", ny, "y", past)
     in_names = _names(model, "input_names", nu, "u", past)
     lim = _resolve(limits, nu, ny)
@@ -240,7 +271,7 @@ def plot_step(
     t_plan = tk + dt * np.arange(N + 1)  # plan held after Nu moves, to the horizon's end
     u_full = _hold(np.vstack([u_plan, np.repeat(u_plan[-1:], N - Nu, axis=0)]))
     du_full = _hold(np.vstack([du_plan, np.zeros((N - Nu, nu))]))
-    t_y, y_past, t_u, u_past = _past(info, past, past_steps or N, dt, ny)
+    t_y, y_past, t_u, u_past, t_du, du_past = _past(info, past, past_steps or N, dt, ny)
     fig, axes = plt.subplots(3, 1, figsize=(9.5, 6.6), sharex=True)
     ax_y, ax_u, ax_du = axes
     y_k = np.asarray(info.history)[:ny]
@@ -263,8 +294,7 @@ def plot_step(
                   label=_label("u", name, nu) + " applied")
         ax_u.plot(t_plan, u_full[:, j], drawstyle="steps-post", ls="--", lw=1.2, color=c,
                   label=_label("u", name, nu) + " plan")
-        du_past = np.diff(u_past[:, j], prepend=u_past[0, j])
-        ax_du.plot(t_u, du_past, drawstyle="steps-post", lw=1.2, color=c,
+        ax_du.plot(t_du, du_past[:, j], drawstyle="steps-post", lw=1.2, color=c,
                    label=_label("du", name, nu) + " applied")
         ax_du.plot(t_plan, du_full[:, j], drawstyle="steps-post", ls="--", lw=1.2, color=c,
                    label=_label("du", name, nu) + " plan")
@@ -276,6 +306,7 @@ def plot_step(
         ax.axvline(tk, color="0.4", lw=0.8)
         ax.axvspan(tk, t_plan[-1], color="0.5", alpha=0.06, lw=0)
         ax.grid(True, alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)
         _legend(ax)
     ax_du.set_xlabel(f"t [{unit}]" if unit else "k (samples)")
     cost = float(info.cost)
@@ -389,7 +420,8 @@ def _plan(info: Any, plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _past(
     info: Any, past: Trajectory | None, count: int, dt: float, ny: int
 ) -> tuple[np.ndarray, ...]:
-    """Times and values of past outputs (to ``y_k``) and applied inputs (to ``u_{k-1}``)."""
+    """Times and values of the past: outputs to ``y_k``; inputs and increments to
+    ``u_{k-1}``, each staircase closed at ``t_k``."""
     k = int(info.k)
     y_k = np.asarray(info.history)[:ny]
     u_prev = np.asarray(info.u) - np.asarray(info.du)
@@ -400,11 +432,13 @@ def _past(
                 f"run that led to this step"
             )
         lo = max(0, k - count)
-        t_y = past.t[lo : k + 1]
-        y = np.vstack([past.y[lo:k], y_k])
-        u = past.u[lo:k] if k > lo else u_prev[None]
-        t_u = past.t[lo:k] if k > lo else np.array([(k - 1) * dt])
-        return t_y, y, np.append(t_u, k * dt), np.vstack([u, u[-1:]])
+        t_y, y = past.t[lo : k + 1], np.vstack([past.y[lo:k], y_k])
+        if k == lo:  # the first step: no past input in the record
+            t_u, u, du = np.array([(k - 1) * dt]), u_prev[None], np.zeros((1, u_prev.size))
+        else:
+            t_u, u, du = past.t[lo:k], past.u[lo:k], past.du[lo:k]
+        t_end = np.append(t_u, k * dt)
+        return t_y, y, t_end, _hold(u), t_end, _hold(du)
     predictor = getattr(getattr(info, "_problem", None), "predictor", None)
     split = getattr(predictor, "split_history", None)
     if callable(split) and getattr(predictor, "n", None):
@@ -412,7 +446,10 @@ def _past(
         y_hist = np.asarray(y_hist).reshape(-1, ny)[::-1]
         u_hist = np.asarray(u_hist).reshape(y_hist.shape[0] - 1, -1)[::-1]
         t_y = (k - np.arange(y_hist.shape[0])[::-1]) * dt
-        t_u = t_y[:-1]
-        return t_y, y_hist, np.append(t_u, k * dt), np.vstack([u_hist, u_hist[-1:]])
-    return (np.array([k * dt]), y_k[None], np.array([(k - 1) * dt, k * dt]),
-            np.vstack([u_prev, u_prev]))
+        t_end = np.append(t_y[:-1], k * dt)
+        # the increment of the oldest input needs the one before it: not in the history
+        return (t_y, y_hist, t_end, _hold(u_hist), t_end[1:],
+                _hold(np.diff(u_hist, axis=0)) if u_hist.shape[0] > 1 else u_hist * 0.0)
+    t_end = np.array([(k - 1) * dt, k * dt])
+    return (np.array([k * dt]), y_k[None], t_end, np.vstack([u_prev, u_prev]),
+            t_end, np.zeros((2, u_prev.size)))
