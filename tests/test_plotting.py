@@ -79,6 +79,9 @@ def test_unknown_panel_and_empty_window_are_refused(paper_model):
     traj = ofmpc.simulate(ofmpc.MPC(paper_model, N=10), paper_model, 10)
     with pytest.raises(ConfigurationError, match="panels: expected"):
         plotting.plot_trajectory(traj, panels=("y",))
+    fig = plotting.plot_trajectory(traj, panels="du")  # a single panel as a string
+    assert len(fig.axes) == 1 and fig.axes[0].get_ylabel() == "du"
+    _close(fig)
     with pytest.raises(ConfigurationError, match="window"):
         plotting.plot_trajectory(traj, window=(100.0, 200.0))
     with pytest.raises(ConfigurationError, match="limits: expected an ofmpc.Limits"):

@@ -109,6 +109,9 @@ def plot_trajectory(
     >>> fig = plot_trajectory(traj, panels=("wy", "u", "du"))         # doctest: +SKIP
     >>> plot_trajectory(traj, "out/run.png", window=(0.0, 20.0))      # doctest: +SKIP
     """
+    if isinstance(panels, str):
+        panels = (panels,)  # panels="u": one panel
+    panels = tuple(panels)
     unknown = [p for p in panels if p not in PANELS]
     if unknown or not panels:
         raise ConfigurationError(
