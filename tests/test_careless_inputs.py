@@ -6,6 +6,8 @@ message names the argument and what was expected.
 
 from __future__ import annotations
 
+import warnings
+
 import control
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ import pytest
 import ofmpc
 from ofmpc import signals
 from ofmpc.exceptions import ConfigurationError, DimensionError, NonFiniteError
+from ofmpc.signals import ShortSignalWarning
 
 
 @pytest.fixture
@@ -43,27 +46,42 @@ def test_zero_noise_is_no_noise(mpc, paper_model):
 
 
 @pytest.mark.parametrize("name", ["reference", "input_disturbance", "output_disturbance"])
-def test_signal_array_shorter_than_the_run_is_refused(mpc, paper_model, name):
-    with pytest.raises(
-        ConfigurationError, match=rf"{name}: an array of 50 samples for a run of 80 steps.*"
+def test_signal_array_shorter_than_the_run_is_said(mpc, paper_model, name):
+    """Held with a word by default; refused with hold_last=False; silent with True."""
+    with pytest.warns(
+        ShortSignalWarning, match=rf"{name}: an array of 50 samples for a run of 80 steps.*"
         r"hold_last=True"
     ):
         ofmpc.simulate(mpc, paper_model, 80, **{name: np.ones(50)})
+    with pytest.raises(ConfigurationError, match=rf"{name}: an array of 50 samples"):
+        ofmpc.simulate(mpc, paper_model, 80, hold_last=False, **{name: np.ones(50)})
+
+
+def test_the_warning_points_at_the_callers_line(mpc, paper_model):
+    with pytest.warns(ShortSignalWarning) as record:
+        ofmpc.simulate(mpc, paper_model, 20, reference=np.ones(10))
+    assert record[0].filename == __file__
 
 
 def test_hold_last_is_the_explicit_opt_in(mpc, paper_model):
     ref = np.r_[np.zeros(10), np.ones(40)]
-    tr = ofmpc.simulate(mpc, paper_model, 80, reference=ref, hold_last=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tr = ofmpc.simulate(mpc, paper_model, 80, reference=ref, hold_last=True)
+        full = ofmpc.simulate(mpc, paper_model, 50, reference=ref, hold_last=False)
+        one = ofmpc.simulate(mpc, paper_model, 5, reference=np.array([1.0]))  # a constant
     np.testing.assert_array_equal(tr.w[:, 0], np.r_[ref, np.ones(30)])
-    full = ofmpc.simulate(mpc, paper_model, 50, reference=ref)  # exactly long enough: fine
-    np.testing.assert_array_equal(full.w[:, 0], ref)
+    np.testing.assert_array_equal(full.w[:, 0], ref)  # exactly long enough: fine
+    np.testing.assert_array_equal(one.w[:, 0], np.ones(5))
+    with pytest.raises(ConfigurationError, match="hold_last: expected True, False or None"):
+        ofmpc.simulate(mpc, paper_model, 5, hold_last="yes")
 
 
 def test_a_sum_of_signals_keeps_the_shortest_record(mpc, paper_model):
     sig = signals.as_signal(np.ones(20), 0.1, "reference") + signals.step(1.0, 0.5)
     assert sig.length == 20
     with pytest.raises(ConfigurationError, match="20 samples for a run of 30"):
-        ofmpc.simulate(mpc, paper_model, 30, reference=sig)
+        ofmpc.simulate(mpc, paper_model, 30, reference=sig, hold_last=False)
 
 
 def test_signal_with_the_wrong_number_of_channels(mpc, paper_model):

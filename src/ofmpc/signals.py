@@ -16,6 +16,15 @@ from ._validation import as_float_array, finite
 from .exceptions import ConfigurationError, DimensionError
 
 
+class ShortSignalWarning(UserWarning):
+    """An array of samples shorter than the run it is used in: its last sample is held.
+
+    :func:`~ofmpc.simulate` warns with it unless told ``hold_last=True`` (hold silently)
+    or ``hold_last=False`` (refuse); make it an error everywhere with
+    ``warnings.simplefilter("error", ShortSignalWarning)``.
+    """
+
+
 class Signal:
     """A vector-valued function of time ``t`` (in the model's time unit, seconds by default).
 
@@ -156,7 +165,8 @@ def as_signal(
     (row ``k`` at ``t = k dt``, the last row held; :attr:`Signal.length` says how many).
 
     A 1-D array is per-sample values of a single channel, unless ``size`` (the number of
-    channels) is greater than one and equals its length: then it is a per-channel constant.
+    channels) equals its length: then it is a per-channel constant (for one channel, a
+    one-element array is a constant either way).
 
     Parameters
     ----------
@@ -177,7 +187,7 @@ def as_signal(
     if callable(value):
         return Signal(value)
     arr = finite(as_float_array(value, name), name)
-    per_channel = size is not None and size > 1 and arr.shape == (size,)
+    per_channel = size is not None and arr.shape == (size,)
     if arr.ndim <= 1 and (arr.ndim == 0 or dt is None or per_channel):
         return constant(arr)
     if dt is None:

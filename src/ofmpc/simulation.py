@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import control
@@ -12,7 +13,7 @@ from .exceptions import ConfigurationError, DimensionError
 from .limits import Limits
 from .models import ARXModel
 from .plants import as_plant
-from .signals import Signal, as_signal
+from .signals import ShortSignalWarning, Signal, as_signal
 from .trajectory import Trajectory
 
 
@@ -29,7 +30,7 @@ def simulate(
     u0: Any = None,
     preview: bool = False,
     reset: bool = True,
-    hold_last: bool = False,
+    hold_last: bool | None = None,
 ) -> Trajectory:
     """Run ``controller`` against ``plant`` for ``steps`` samples.
 
@@ -53,8 +54,8 @@ def simulate(
     reference, input_disturbance, output_disturbance
         Signals of time (see :mod:`ofmpc.signals`), constants or per-sample arrays.  The
         input disturbance adds to the plant input, the output disturbance to its output.
-        An array of samples must cover the run (at least ``steps`` rows), unless
-        ``hold_last=True``.
+        An array of samples should cover the run (at least ``steps`` rows); see
+        ``hold_last`` for a shorter one.
     noise
         Standard deviation (``>= 0``) of white measurement noise, scalar or per output;
         ``None``: none.
@@ -70,9 +71,11 @@ def simulate(
     reset
         Reset the controller first (bumpless start at the first measurement).
     hold_last
-        Accept signal arrays shorter than the run and hold their last sample to the end.
-        Off by default: a short array is more often a mistake (a wrong ``steps`` or a
-        wrong ``dt``) than an intent.
+        What to do with a signal array shorter than the run: ``True`` holds its last
+        sample to the end; ``False`` refuses it (:class:`~ofmpc.ConfigurationError`);
+        ``None`` (default) holds it and warns (:class:`~ofmpc.signals.ShortSignalWarning`),
+        since a short array is more often a mistake (a wrong ``steps`` or ``dt``) than an
+        intent.  Say which you mean to silence the warning.
 
     Returns
     -------
@@ -84,7 +87,8 @@ def simulate(
     ------
     ConfigurationError
         The controller is not one, the plant's sampling period differs from the
-        controller's, ``noise`` is negative, or a signal array is shorter than the run.
+        controller's, ``noise`` is negative, or (with ``hold_last=False``) a signal array
+        is shorter than the run.
     DimensionError
         Plant, signals, ``noise`` or ``u0`` have the wrong number of channels.
 
@@ -98,6 +102,8 @@ def simulate(
     """
     _check_controller(controller)
     steps = positive_int(steps, "steps")
+    if hold_last is not None and not isinstance(hold_last, bool):
+        raise ConfigurationError(f"hold_last: expected True, False or None, found {hold_last!r}")
     dt = float(getattr(controller, "dt", None) or controller.model.dt)  # AdaptiveMPC has dt
     ny, nu = controller.ny, controller.nu
     model = getattr(controller, "model", None)
@@ -213,15 +219,18 @@ def _check_plant_dt(plant: Any, dt: float, unit: str) -> None:
 
 
 def _signal(
-    value: Any, dt: float, name: str, size: int, steps: int, hold_last: bool
+    value: Any, dt: float, name: str, size: int, steps: int, hold_last: bool | None
 ) -> Signal:
     sig = as_signal(value, dt, name, size=size)
-    if sig.length is not None and sig.length < steps and not hold_last:
-        raise ConfigurationError(
+    if sig.length is not None and sig.length < steps and hold_last is not True:
+        what = (
             f"{name}: an array of {sig.length} samples for a run of {steps} steps; give at "
             f"least {steps} samples (row k is the value at t = k dt), or hold_last=True to "
             f"hold the last sample to the end of the run"
         )
+        if hold_last is False:
+            raise ConfigurationError(what)
+        warnings.warn(f"{what} (held now)", ShortSignalWarning, stacklevel=3)
     try:
         first = sig(0.0)
     except Exception as exc:  # a user's callable: say which argument failed
