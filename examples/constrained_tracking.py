@@ -32,7 +32,8 @@ args = parser.parse_args()
 
 PLANT = control.tf([1.1], [1.0, 2.2, 1.0])  # mild mismatch against model (34)
 MODEL = ofmpc.ARXModel.from_control(
-    control.tf([1], [1, 2, 1]), dt=0.1, input_names=["u [V]"], output_names=["y [mm]"]
+    control.tf([1], [1, 2, 1]), dt=0.1, input_names=["voltage [V]"],
+    output_names=["position [mm]"],
 )
 LIMITS = ofmpc.Limits(du_min=-0.08, du_max=0.08, u_min=-0.2, u_max=1.6, y_max=1.25)
 REFERENCE = signals.steps([1.0, 15.0, 30.0, 45.0], [1.0, 1.5, 0.2, 1.2])

@@ -184,3 +184,14 @@ def test_public_definitions_have_docstrings(name):
 
     visit(tree.body, "")
     assert not missing, f"{name}: undocumented public definitions: {missing}"
+
+
+@pytest.mark.parametrize("name", OWNED_DOCUMENTED)
+def test_docstring_examples_run(name, scratch):
+    """The ``>>>`` examples of these modules (``+SKIP`` ones are fragments)."""
+    import doctest
+    import importlib
+
+    module = importlib.import_module(f"ofmpc.{name[:-3]}")
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0
