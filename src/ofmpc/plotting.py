@@ -124,44 +124,8 @@ def plot_trajectory(
     mask = np.ones(len(traj), bool) if window is None else traj.window(*window)
     if not np.any(mask):
         raise ConfigurationError(f"window: no sample of the record in {window!r}")
-    t = traj.t[mask]
-    t_hold = np.append(t, t[-1] + traj.dt)  # the last input is held for one more period
-    out_names, in_names = traj.output_names, traj.input_names
     for ax, panel in zip(axes, panels, strict=True):
-        if panel == "wy":
-            for j, name in enumerate(out_names):
-                color = _color(j, len(out_names))
-                w_color = "k" if len(out_names) == 1 else color
-                ax.plot(t, traj.w[mask, j], "-.", color=w_color, lw=1.0,
-                        label=_label("w", name, len(out_names)))
-                ax.plot(t, traj.y_true[mask, j], color=color, lw=1.3,
-                        label=_label("y", name, len(out_names)))
-            _limit_lines(ax, lim, "y", out_names, soft=True)
-            ax.set_ylabel(_axis_label("w, y", out_names))
-        elif panel in ("u", "du"):
-            values = traj.u if panel == "u" else traj.du
-            for j, name in enumerate(in_names):
-                ax.plot(t_hold, _hold(values[mask, j]), drawstyle="steps-post", lw=1.2,
-                        color=_color(j, len(in_names)), label=_label(panel, name, len(in_names)))
-            _limit_lines(ax, lim, panel, in_names)
-            ax.set_ylabel(_axis_label(panel, in_names))
-        elif panel == "e":
-            for j, name in enumerate(out_names):
-                ax.plot(t, traj.e[mask, j], lw=1.0, color=_color(j, len(out_names)),
-                        label=_label("e", name, len(out_names)))
-            ax.axhline(0.0, color="k", lw=0.5)
-            ax.set_ylabel(_axis_label("e = w - y", out_names))
-        else:  # "d"
-            for j, name in enumerate(in_names):
-                ax.plot(t_hold, _hold(traj.input_disturbance[mask, j]), "--",
-                        drawstyle="steps-post", lw=1.0, color=_color(j, len(in_names)),
-                        label=_label("d", name, len(in_names)) if len(in_names) == 1
-                        else f"d_in {name}")
-            for j, name in enumerate(out_names):
-                if np.any(traj.output_disturbance[:, j]):
-                    ax.plot(t, traj.output_disturbance[mask, j], ":", lw=1.2,
-                            color=_color(j, len(out_names)), label=f"d_out {name}")
-            ax.set_ylabel("d")
+        _draw_panel(ax, panel, traj, mask, lim)
         ax.grid(True, alpha=0.3)
         ax.ticklabel_format(axis="y", useOffset=False)  # absolute values on the axis
         _legend(ax)
@@ -291,20 +255,8 @@ def plot_step(
                   label=_label("w", name, ny))
     _limit_lines(ax_y, lim, "y", out_names, soft=True)
     ax_y.set_ylabel(_axis_label("y", out_names))
-    for j, name in enumerate(in_names):
-        c = _color(j, nu)
-        ax_u.plot(t_u, u_past[:, j], drawstyle="steps-post", lw=1.2, color=c,
-                  label=_label("u", name, nu) + " applied")
-        ax_u.plot(t_plan, u_full[:, j], drawstyle="steps-post", ls="--", lw=1.2, color=c,
-                  label=_label("u", name, nu) + " plan")
-        ax_du.plot(t_du, du_past[:, j], drawstyle="steps-post", lw=1.2, color=c,
-                   label=_label("du", name, nu) + " applied")
-        ax_du.plot(t_plan, du_full[:, j], drawstyle="steps-post", ls="--", lw=1.2, color=c,
-                   label=_label("du", name, nu) + " plan")
-    _limit_lines(ax_u, lim, "u", in_names)
-    _limit_lines(ax_du, lim, "du", in_names)
-    ax_u.set_ylabel(_axis_label("u", in_names))
-    ax_du.set_ylabel(_axis_label("du", in_names))
+    _staircases(ax_u, "u", in_names, (t_u, u_past), (t_plan, u_full), lim)
+    _staircases(ax_du, "du", in_names, (t_du, du_past), (t_plan, du_full), lim)
     for ax in axes:
         ax.axvline(tk, color="0.4", lw=0.8)
         ax.axvspan(tk, t_plan[-1], color="0.5", alpha=0.06, lw=0)
@@ -319,6 +271,66 @@ def plot_step(
 
 
 # -- helpers ----------------------------------------------------------------------------------
+def _draw_panel(ax: Axes, panel: str, traj: Trajectory, mask: np.ndarray, lim: Any) -> None:
+    """One panel of :func:`plot_trajectory`: every channel of one signal, its limits."""
+    t = traj.t[mask]
+    t_hold = np.append(t, t[-1] + traj.dt)  # the last input is held for one more period
+    out_names, in_names = traj.output_names, traj.input_names
+    if panel == "wy":
+        for j, name in enumerate(out_names):
+            color = _color(j, len(out_names))
+            w_color = "k" if len(out_names) == 1 else color
+            ax.plot(t, traj.w[mask, j], "-.", color=w_color, lw=1.0,
+                    label=_label("w", name, len(out_names)))
+            ax.plot(t, traj.y_true[mask, j], color=color, lw=1.3,
+                    label=_label("y", name, len(out_names)))
+        _limit_lines(ax, lim, "y", out_names, soft=True)
+        ax.set_ylabel(_axis_label("w, y", out_names))
+    elif panel in ("u", "du"):
+        values = traj.u if panel == "u" else traj.du
+        for j, name in enumerate(in_names):
+            ax.plot(t_hold, _hold(values[mask, j]), drawstyle="steps-post", lw=1.2,
+                    color=_color(j, len(in_names)), label=_label(panel, name, len(in_names)))
+        _limit_lines(ax, lim, panel, in_names)
+        ax.set_ylabel(_axis_label(panel, in_names))
+    elif panel == "e":
+        for j, name in enumerate(out_names):
+            ax.plot(t, traj.e[mask, j], lw=1.0, color=_color(j, len(out_names)),
+                    label=_label("e", name, len(out_names)))
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(_axis_label("e = w - y", out_names))
+    else:  # "d"
+        for j, name in enumerate(in_names):
+            ax.plot(t_hold, _hold(traj.input_disturbance[mask, j]), "--",
+                    drawstyle="steps-post", lw=1.0, color=_color(j, len(in_names)),
+                    label=_label("d", name, len(in_names)) if len(in_names) == 1
+                    else f"d_in {name}")
+        for j, name in enumerate(out_names):
+            if np.any(traj.output_disturbance[:, j]):
+                ax.plot(t, traj.output_disturbance[mask, j], ":", lw=1.2,
+                        color=_color(j, len(out_names)), label=f"d_out {name}")
+        ax.set_ylabel("d")
+
+
+def _staircases(
+    ax: Axes,
+    signal: str,
+    names: tuple[str, ...],
+    applied: tuple[np.ndarray, np.ndarray],
+    plan: tuple[np.ndarray, np.ndarray],
+    lim: Any,
+) -> None:
+    """Applied (solid) and planned (dashed) staircases of ``u`` or ``du``, with limits."""
+    for j, name in enumerate(names):
+        c = _color(j, len(names))
+        ax.plot(applied[0], applied[1][:, j], drawstyle="steps-post", lw=1.2, color=c,
+                label=_label(signal, name, len(names)) + " applied")
+        ax.plot(plan[0], plan[1][:, j], drawstyle="steps-post", ls="--", lw=1.2, color=c,
+                label=_label(signal, name, len(names)) + " plan")
+    _limit_lines(ax, lim, signal, names)
+    ax.set_ylabel(_axis_label(signal, names))
+
+
 def _save(plt: Any, fig: Figure, path: str | Path) -> Path:
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
