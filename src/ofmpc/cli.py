@@ -1,4 +1,4 @@
-"""The ``ofmpc`` command: ``demo``, ``info`` and (when present) ``bench``."""
+"""The ``ofmpc`` command: ``demo``, ``info`` and (when present) ``bench`` and ``sweep``."""
 
 from __future__ import annotations
 
@@ -41,6 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
         from .bench.cli import add_parser
 
         add_parser(sub)
+    if importlib.util.find_spec(f"{__package__}.sweep") is not None:
+        from .sweep.cli import add_parser as add_sweep_parser
+
+        add_sweep_parser(sub)
     return parser
 
 

@@ -9,7 +9,7 @@ machine (local processes, the default) or on a ``dask.distributed`` cluster, unc
     df = sweep.run_study(study, out="out/paper")         # local processes
     df = sweep.run_study(study, out="out/paper", engine=client)  # a distributed.Client
     traj, row = sweep.replay(study, df.iloc[0])         # one run again, bit for bit
-    sweep.report("out/paper")                           # summary.md and figures/
+    sweep.write_report("out/paper")                     # summary.md and figures/
 
 Needs the ``sweep`` extra (pandas, pyarrow, matplotlib); the Dask engine the ``dask`` extra.
 """
@@ -17,6 +17,7 @@ Needs the ``sweep`` extra (pandas, pyarrow, matplotlib); the Dask engine the ``d
 from .driver import replay, run_study
 from .engines import DaskEngine, ProcessEngine, SerialEngine, make_engine
 from .metrics import METRIC_COLUMNS, TIMING_COLUMNS
+from .report import write_report
 from .runner import Run, RunTimeout, execute, expand
 from .store import load_results, load_study_of
 from .study import Study, from_dict, load_study
@@ -38,13 +39,7 @@ __all__ = [
     "load_study_of",
     "make_engine",
     "replay",
-    "report",
     "run_study",
+    "write_report",
 ]
 
-
-def report(out, **kwargs):  # type: ignore[no-untyped-def]
-    """Write ``summary.md`` and the figures of the sweep in ``out`` (see :mod:`.report`)."""
-    from .report import write_report
-
-    return write_report(out, **kwargs)
