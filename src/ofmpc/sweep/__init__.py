@@ -42,4 +42,3 @@ __all__ = [
     "run_study",
     "write_report",
 ]
-

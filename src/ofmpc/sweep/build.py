@@ -181,6 +181,15 @@ def check_study(study: Study) -> None:
         try:
             make_controller(study, tuning, model)
         except (OFMPCError, ValueError, TypeError) as exc:
-            where = ", ".join(f"{k}={v!r}" for k, v in tuning.items()) or "controller"
-            keys = " / ".join(f"grid.{k}" for k in tuning) or "controller"
-            raise ConfigurationError(f"{keys} (tuning {where}): {exc}") from exc
+            raise _tuning_error(tuning, exc) from exc
+        except Exception as exc:  # a user's factory may raise anything: name the tuning
+            if study.factory is None:
+                raise
+            raise _tuning_error(tuning, exc) from exc
+
+
+def _tuning_error(tuning: dict[str, Any], exc: Exception) -> ConfigurationError:
+    where = ", ".join(f"{k}={v!r}" for k, v in tuning.items()) or "controller"
+    keys = " / ".join(f"grid.{k}" for k in tuning) or "controller"
+    text = str(exc) if isinstance(exc, (OFMPCError, ValueError)) else f"{type(exc).__name__}: {exc}"
+    return ConfigurationError(f"{keys} (tuning {where}): {text}")

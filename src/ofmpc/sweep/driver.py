@@ -164,5 +164,4 @@ def replay(study: Study | str | Path, row: Any) -> Any:
         p = Path(study)
         study = load_study_of(p) if p.is_dir() else load_study(p)
     run = Run(int(row["run"]), int(row["tuning"]), int(row["sample"]))
-    traj, _, _, _ = simulate_run(study, run)
-    return traj, execute(study, run)
+    return simulate_run(study, run), execute(study, run)

@@ -22,7 +22,7 @@ from ..exceptions import OFMPCError
 from ..simulation import simulate
 from ..trajectory import Trajectory
 from . import metrics as met
-from .build import draw, make_controller, make_model
+from .build import Draw, draw, make_controller, make_model
 from .study import Study, from_source
 
 _CACHE: dict[str, Study] = {}
@@ -82,11 +82,13 @@ def _cell(value: Any) -> Any:
     return json.dumps(value)
 
 
-def simulate_run(study: Study, run: Run) -> tuple[Trajectory, dict[str, Any], float, Any]:
-    """The closed loop of ``run``: (trajectory, drawn values, largest verified violation, mpc)."""
-    tuning = study.tunings()[run.tuning]
-    mpc = make_controller(study, tuning, make_model(study))
-    d = draw(study, run.sample, mpc.ny, mpc.nu)
+def prepare(study: Study, run: Run) -> tuple[Any, Draw]:
+    """The controller of ``run``'s tuning and the draws of its sample."""
+    mpc = make_controller(study, study.tunings()[run.tuning], make_model(study))
+    return mpc, draw(study, run.sample, mpc.ny, mpc.nu)
+
+
+def _closed_loop(study: Study, mpc: Any, d: Draw) -> tuple[Trajectory, float]:
     watched = _Watched(mpc, study.timeout)
     traj = simulate(
         watched,
@@ -99,7 +101,13 @@ def simulate_run(study: Study, run: Run) -> tuple[Trajectory, dict[str, Any], fl
         seed=d.noise_seed,
         preview=study.scenario["preview"],
     )
-    return traj, d.values, watched.violation, mpc
+    return traj, watched.violation
+
+
+def simulate_run(study: Study, run: Run) -> Trajectory:
+    """The closed-loop trajectory of ``run`` (raises what the run raises)."""
+    mpc, d = prepare(study, run)
+    return _closed_loop(study, mpc, d)[0]
 
 
 def execute(study: Study, run: Run) -> dict[str, Any]:
@@ -115,8 +123,9 @@ def execute(study: Study, run: Run) -> dict[str, Any]:
     row.update({key: _cell(value) for key, value in tuning.items()})
     start = time.perf_counter()
     try:
-        traj, values, violation, mpc = simulate_run(study, run)
-        row.update(values)
+        mpc, d = prepare(study, run)
+        row.update(d.values)  # recorded before the loop runs: a failed row keeps its draws
+        traj, violation = _closed_loop(study, mpc, d)
         row.update(met.compute(traj, getattr(mpc, "limits", None), study.metrics, violation))
         row["outcome"], row["error"] = "ok", ""
     except Exception as exc:  # a failed run is data, not the end of the sweep
