@@ -236,7 +236,7 @@ def test_resume_after_a_killed_sweep_loses_no_row_and_redoes_none(tmp_path):
     first = full[full["run"].isin([0, 1, 2])]
     store.write_part(first.to_dict("records"))
     store.write_part(full[full["run"] == 5].to_dict("records"))
-    (store.parts / "part-0000006-1.tmp").write_text("half a file")  # killed while writing
+    (store.parts / "part-0000006-1-0.tmp").write_text("half a file")  # killed while writing
     resumed = run_study(study, out, engine="serial", resume=True, progress=False)
     assert sorted(resumed["run"]) == list(range(8))
     kept = resumed[resumed["run"].isin([0, 1, 2, 5])]

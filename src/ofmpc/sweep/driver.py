@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from .engines import SerialEngine, make_engine
-from .runner import Run, execute, expand, run_chunk
-from .store import Store, _pandas, order_columns
+from .runner import Run, _cell, execute, expand, run_chunk
+from .store import Store, _pandas, order_columns, restore_dtypes
 from .study import Study, load_study
 
 #: A chunk should take this long so that an engine's per-task cost (measured: about 1 ms
@@ -56,7 +56,9 @@ def chunk_size_for(run_seconds: float, n_runs: int, workers: int) -> int:
 
 
 def _lost(chunk: Any, exc: BaseException, study: Study) -> list[dict[str, Any]]:
+    """Rows for the runs of a task that failed as a whole (run again by a resume)."""
     text = f"{type(exc).__name__}: {exc}"
+    tunings = study.tunings()
     return [
         {
             "run": r,
@@ -64,6 +66,7 @@ def _lost(chunk: Any, exc: BaseException, study: Study) -> list[dict[str, Any]]:
             "sample": s,
             "seed": study.seed,
             "study": study.digest,
+            **{k: _cell(v) for k, v in tunings[t].items()},
             "outcome": "lost",
             "error": text,
         }
@@ -148,7 +151,7 @@ def run_study(
     if store is not None:
         return store.consolidate()
     df = pd.DataFrame(kept).sort_values("run", ignore_index=True)
-    return df[order_columns(list(df.columns), study)]
+    return restore_dtypes(df[order_columns(list(df.columns), study)], study)
 
 
 def replay(study: Study | str | Path, row: Any) -> Any:

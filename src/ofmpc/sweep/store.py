@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import json
 import os
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from ..exceptions import ConfigurationError
-from .metrics import METRIC_COLUMNS, TIMING_COLUMNS
+from .metrics import METRIC_COLUMNS, PATH_COLUMNS, STATUS_COLUMNS, TIMING_COLUMNS
 from .study import Study, from_source
 
 ID_COLUMNS = ("run", "tuning", "sample", "seed", "study")
@@ -96,7 +97,8 @@ class Store:
             return
         pd = _pandas()
         df = pd.DataFrame(rows)
-        name = self.parts / f"part-{min(r['run'] for r in rows):07d}-{len(rows)}.{self.fmt}"
+        first = min(r["run"] for r in rows)
+        name = self.parts / f"part-{first:07d}-{len(rows)}-{uuid.uuid4().hex[:8]}.{self.fmt}"
         tmp = name.with_suffix(".tmp")
         if self.fmt == "parquet":
             df.to_parquet(tmp, index=False)
@@ -117,10 +119,12 @@ class Store:
         if not frames:
             return pd.DataFrame(columns=list(ID_COLUMNS))
         df = pd.concat(frames, ignore_index=True)
+        if "outcome" in df:  # a lost row never hides the row of its run that came later
+            df = df.sort_values("outcome", key=lambda o: o != "lost", kind="stable")
         df = df.drop_duplicates("run", keep="last").sort_values("run", ignore_index=True)
         if "error" in df:
             df["error"] = df["error"].fillna("")
-        return df[order_columns(list(df.columns), self.study)]
+        return restore_dtypes(df[order_columns(list(df.columns), self.study)], self.study)
 
     def done(self) -> set[int]:
         """Runs that have a row (a lost chunk's rows do not count: they are run again)."""
@@ -145,6 +149,21 @@ class Store:
         for part in self.parts.glob("part-*"):
             part.unlink()
         return df
+
+
+def restore_dtypes(df: Any, study: Study) -> Any:
+    """Integer and boolean columns as such again where no row lacks them (rows of failed
+    runs have no metrics, and a table that held them reads back as floats and objects)."""
+    ints = [*ID_COLUMNS[:4], "fallbacks", *STATUS_COLUMNS, *PATH_COLUMNS]
+    ints += [k for k, values in study.grid.items() if all(type(v) is int for v in values)]
+    for col in df.columns:
+        if df[col].isna().any():
+            continue
+        if col in ints and df[col].dtype != "int64":
+            df[col] = df[col].astype("int64")
+        elif col in ("offset_free", "within_limits") and df[col].dtype != bool:
+            df[col] = df[col].astype(bool)
+    return df
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
