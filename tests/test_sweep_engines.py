@@ -26,8 +26,10 @@ def serial():
     return df
 
 
-def test_local_processes_equal_serial_bit_for_bit(serial, tmp_path):
-    df = run_study(from_dict(STUDY), tmp_path / "o", workers=2, chunk_size=3, progress=False)
+@pytest.mark.parametrize("start_method", [None, "forkserver"])
+def test_local_processes_equal_serial_bit_for_bit(serial, tmp_path, start_method):
+    engine = ProcessEngine(2, start_method)
+    df = run_study(from_dict(STUDY), tmp_path / "o", engine=engine, chunk_size=3, progress=False)
     pd.testing.assert_frame_equal(metrics_of(df), metrics_of(serial), check_exact=True)
 
 
@@ -80,4 +82,4 @@ def test_chunk_size_keeps_tasks_long_and_workers_busy():
     assert chunk_size_for(0.05, 1000, 2) == 5  # 0.25 s per task
     assert chunk_size_for(0.05, 16, 2) == 2  # at least four tasks per worker
     assert chunk_size_for(10.0, 1000, 2) == 1
-    assert ProcessEngine(2).start_method in ("forkserver", "spawn")
+    assert ProcessEngine(2).start_method in ("fork", "forkserver", "spawn")

@@ -6,16 +6,22 @@ worker died, a task could not be sent) yields ``(chunk, exception)`` and the dri
 its runs as ``"lost"``, so nothing else is lost with it.
 
 Local processes use :class:`concurrent.futures.ProcessPoolExecutor`: it is in the standard
-library, yields results as they finish (so rows are written as they come) and, measured
-with chunks of ~0.2 s (``benchmarks/sweep_scaling.py``), costs the same as joblib/loky; the
-``fork`` start method is not used because a driver with threads (a Dask client, a GUI) can
-deadlock a forked child: workers start with ``forkserver`` on POSIX, ``spawn`` elsewhere.
+library, yields results as they finish (so rows are written as they come), and with chunks
+of ~0.25 s the per-task cost of either pool is far below 5 % of a task, so joblib/loky
+(measured alongside in ``benchmarks/sweep_scaling.py``) would buy nothing but a dependency.
+What matters is starting the workers: importing numpy, scipy and python-control takes
+seconds per process on a loaded machine, so on Linux a single-threaded driver (the CLI)
+forks its workers (nothing to import); a driver with threads (a Dask client, a GUI) could
+deadlock a forked child, so it starts them from a ``forkserver`` that imports ofmpc once
+(``spawn`` where there is no forkserver).
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
+import threading
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -31,6 +37,14 @@ def _pin_blas() -> None:
     """Process initializer: one BLAS thread, set before numpy loads its BLAS."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
+
+
+def default_start_method() -> str:
+    """``fork`` on Linux from a single-threaded process, else ``forkserver`` or ``spawn``."""
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform == "linux" and "fork" in methods and threading.active_count() == 1:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
 
 
 class SerialEngine:
@@ -56,14 +70,13 @@ class ProcessEngine:
         if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
             raise ConfigurationError(f"--workers: expected a positive integer, found {workers!r}")
         self.workers = int(workers) if workers else (os.cpu_count() or 1)
-        if start_method is None:
-            methods = multiprocessing.get_all_start_methods()
-            start_method = "forkserver" if "forkserver" in methods else "spawn"
-        self.start_method = start_method
+        self.start_method = start_method or default_start_method()
         self._pool: ProcessPoolExecutor | None = None
 
     def run(self, source: tuple[str, str], chunks: Sequence[Chunk]) -> Iterator[Outcome]:
         ctx = multiprocessing.get_context(self.start_method)
+        if self.start_method == "forkserver":
+            ctx.set_forkserver_preload(["ofmpc.sweep.runner"])
         self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_pin_blas)
         futures: dict[Future, Chunk] = {
             self._pool.submit(run_chunk, source, chunk): chunk for chunk in chunks
