@@ -103,14 +103,26 @@ def main() -> None:
         f"study: {n} runs of {study.steps} steps, median run {run_s * 1e3:.1f} ms; "
         f"default chunk {size} runs (~{size * run_s:.2f} s, target {TARGET_CHUNK_SECONDS} s)"
     )
+    print(f"load average before: {os.getloadavg()[0]:.2f} (the 2 cores are shared)")
     t_serial = best(lambda: run_study(study, engine="serial", progress=False), args.repeats)
-    t1 = best(lambda: run_study(study, workers=1, progress=False), args.repeats)
-    t2 = best(lambda: run_study(study, workers=2, progress=False), args.repeats)
     print(f"serial (this process)        {t_serial:6.2f} s")
-    print(f"processes, 1 worker          {t1:6.2f} s")
+    wall, busy = {}, {}
+    for w in (1, 2):
+        sums: list[float] = []
+
+        def one(w: int = w, sums: list[float] = sums) -> None:
+            sums.append(run_study(study, workers=w, progress=False)["wall_time"].sum())
+
+        wall[w] = best(one, args.repeats)
+        busy[w] = min(sums)
+        print(
+            f"processes, {w} worker{'s' if w > 1 else ' '}         {wall[w]:6.2f} s   runs kept "
+            f"the workers {busy[w] / (w * wall[w]):.0%} busy (the rest: start-up, driver, idle)"
+        )
+    t1, t2 = wall[1], wall[2]
     print(
-        f"processes, 2 workers         {t2:6.2f} s   speed-up {t1 / t2:.2f}, "
-        f"efficiency {t1 / (2 * t2):.0%} (vs serial: {t_serial / (2 * t2):.0%})"
+        f"2 vs 1 worker: speed-up {t1 / t2:.2f}, efficiency {t1 / (2 * t2):.0%} (vs serial "
+        f"{t_serial / (2 * t2):.0%}); load average after {os.getloadavg()[0]:.2f}"
     )
     try:
         tl = best(lambda: loky(study, size, 2), args.repeats)
