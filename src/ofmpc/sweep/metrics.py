@@ -6,13 +6,14 @@ Over all outputs (sums for the integrals, worst case for the others):
     :math:`\\sum_k |e_k| dt` and :math:`\\sum_k e_k^2 dt`, ``e = w - y_true``.
 ``overshoot``
     Largest excursion beyond the new level after a reference step, relative to the step
-    (``0.1`` = 10 %); measured until the next reference change.
+    (``0.1`` = 10 %); measured until the next change of the reference or a disturbance.
 ``settling_time``
     Longest time after a reference step until ``|e|`` stays within ``settle_band`` times
-    the step (NaN when it never does before the next change).
+    the step (NaN when it never does before the next change of reference or disturbance).
 ``offset``
-    Largest ``|mean(e)|`` over the last ``offset_window`` seconds of each constant phase of
-    the reference; ``offset_free`` when it is at most ``offset_tol``.
+    Largest ``|mean(e)|`` over the last ``offset_window`` seconds of each phase in which the
+    reference and the disturbances are constant (phases shorter than two windows are not
+    judged); ``offset_free`` when it is at most ``offset_tol``.
 ``limit_activity``
     Fraction of steps whose applied ``u`` or ``du`` sits on a hard bound (within
     ``limit_tol`` relative to ``max(1, |bound|)``).
@@ -58,9 +59,10 @@ METRIC_COLUMNS = (
 TIMING_COLUMNS = ("step_median_us", "step_p99_us", "wall_time")
 
 
-def _phases(w: np.ndarray) -> list[int]:
-    """Start indices of the constant phases of the reference (0 first)."""
-    change = np.nonzero(np.any(np.diff(w, axis=0) != 0, axis=1))[0] + 1
+def _phases(*signals: np.ndarray) -> list[int]:
+    """Start indices of the phases in which all ``signals`` are constant (0 first)."""
+    stacked = np.hstack(signals)
+    change = np.nonzero(np.any(np.diff(stacked, axis=0) != 0, axis=1))[0] + 1
     return [0, *change.tolist()]
 
 
@@ -69,7 +71,7 @@ def _step_metrics(e: np.ndarray, w: np.ndarray, starts: list[int], dt: float, ba
     ends = [*starts[1:], w.shape[0]]
     for k0, k1 in zip(starts[1:], ends[1:], strict=True):
         for j in range(w.shape[1]):
-            delta = w[k0, j] - w[k0 - 1, j]
+            delta = w[k0, j] - w[k0 - 1, j]  # 0 when the phase began with a disturbance
             if delta == 0:
                 continue
             y_rel = -np.sign(delta) * e[k0:k1, j]  # > 0: beyond the new level
@@ -124,7 +126,7 @@ def compute(
     """The metrics of :data:`METRIC_COLUMNS` and :data:`TIMING_COLUMNS` (but ``wall_time``)."""
     dt = float(traj.t[1] - traj.t[0]) if len(traj) > 1 else 1.0
     e = traj.e
-    starts = _phases(traj.w)
+    starts = _phases(traj.w, traj.input_disturbance, traj.output_disturbance)
     overshoot, settling = _step_metrics(e, traj.w, starts, dt, settings["settle_band"])
     offset = _offset(e, starts, dt, settings["offset_window"])
     activity, hard, out = _limit_metrics(traj, limits, settings["limit_tol"])
