@@ -28,13 +28,12 @@ An accepted plan is then the QP's optimum to rounding, whatever the solver's acc
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-from scipy.linalg.lapack import dtrtrs
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
@@ -200,15 +199,12 @@ class ActiveSetCheck:
             d = np.where(sA == -1, lo[A], hi[A])
             S = Y.T @ Y
             rhs = -(d + Y.T @ t)
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-                    lam = scipy.linalg.solve(S, rhs, assume_a="pos", check_finite=False)
-            except (np.linalg.LinAlgError, scipy.linalg.LinAlgError):
+            c, info = dpotrf(S, lower=1, clean=0)
+            if info == 0:
+                lam, info = dpotrs(c, rhs, lower=1)
+            if info != 0 or not np.isfinite(lam).all() or np.abs(S @ lam - rhs).max() > (
+                    1e-8 * max(1.0, float(np.abs(rhs).max()))):
                 lam = np.linalg.lstsq(S, rhs, rcond=None)[0]  # dependent rows (degenerate)
-            if not np.isfinite(lam).all() or np.abs(S @ lam - rhs).max() > 1e-8 * max(
-                    1.0, float(np.abs(rhs).max())):
-                lam = np.linalg.lstsq(S, rhs, rcond=None)[0]
             rhs_z = t + Y @ lam
         else:
             lam = np.zeros(0)
