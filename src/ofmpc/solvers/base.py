@@ -207,10 +207,11 @@ class Backend(ABC):
     #: The layer checks every OPTIMAL answer's residuals against :data:`.kkt.ACCURACY`
     #: and turns a failing one into INACCURATE (x and duals kept); ``verify=`` at
     #: construction overrides it.  The check costs ~20 us a solve (25 numpy calls), so it
-    #: is off by default where the solve itself takes tens of us and the solver's own
-    #: stopping rule met the accuracy on every test (DAQP, OSQP, QR), and on where it is
-    #: small beside the solve (Clarabel, ProxSuite: hundreds of us; qpsolvers' rebuild).
-    verify_default: ClassVar[bool] = True
+    #: is on by default only where that is small beside the solve (Clarabel, ProxSuite:
+    #: hundreds of us; qpsolvers' rebuild per call); DAQP's and OSQP's stopping rules met
+    #: the accuracy on every test.  Off for other subclasses (wrappers, user backends):
+    #: their callers judge them with :attr:`Solution.residuals`.
+    verify_default: ClassVar[bool] = False
     #: Option names with defaults; unknown names are rejected.
     default_options: ClassVar[Mapping[str, Any]] = {}
     #: The pip extra that installs the solver.

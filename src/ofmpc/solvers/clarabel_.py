@@ -79,6 +79,7 @@ class ClarabelBackend(Backend):
     supports_time_limit = True
     handles_constraints = True
     extra = "clarabel"
+    verify_default = True  # the layer checks its OPTIMAL answers (Backend.verify_default)
     default_options = {
         "max_iter": 200,
         "time_limit": DEFAULT_TIME_LIMIT,

@@ -85,7 +85,6 @@ class DAQPBackend(Backend):
     supports_time_limit = True
     handles_constraints = True
     extra = "daqp"
-    verify_default = False  # exact method (see Backend.verify_default)
     default_options = {
         "max_iter": 10000,
         "time_limit": DEFAULT_TIME_LIMIT,

@@ -91,7 +91,6 @@ class OSQPBackend(Backend):
     supports_time_limit = True
     handles_constraints = True
     extra = "osqp"
-    verify_default = False  # its stopping rule has the layer's form (module docstring)
     default_options = {
         "max_iter": 10000,
         "time_limit": DEFAULT_TIME_LIMIT,

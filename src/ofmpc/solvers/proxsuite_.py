@@ -80,6 +80,7 @@ class ProxSuiteBackend(Backend):
     supports_time_limit = False
     handles_constraints = True
     extra = "proxsuite"
+    verify_default = True  # the layer checks its OPTIMAL answers (Backend.verify_default)
     default_options = {
         "max_iter": 1000,
         "max_iter_in": 200,

@@ -101,6 +101,7 @@ class QPSolversBackend(Backend):
     supports_time_limit = False
     handles_constraints = True
     extra = "qpsolvers"
+    verify_default = True  # the layer checks its OPTIMAL answers (Backend.verify_default)
 
     def __init__(self, solver: str, *, verify: bool | None = None, **options: Any) -> None:
         installed = sorted(qpsolvers.available_solvers)

@@ -34,7 +34,6 @@ class QRBackend(Backend):
     updates_in_place = True
     handles_constraints = False
     accepts_semidefinite = False
-    verify_default = False  # exact method (see Backend.verify_default)
     default_options = {"rank_tol": 1e-10}
 
     def _setup(self, qp: QPData) -> None:
