@@ -292,3 +292,39 @@ def test_no_optimal_answer_fails_is_optimal(qp: QPData) -> None:
         sol = set_up(name, qp).solve(qp.g)
         if sol.status is Status.OPTIMAL:
             assert sol.is_optimal(ACCURACY), (name, sol.residuals)
+
+
+def test_fixed_variables_are_met_and_optimal(qp_backend_name: str) -> None:
+    """``lb_j = ub_j``: a zero-cone row for Clarabel, equal bounds elsewhere."""
+    qp = random_qp(7)
+    lb, ub = qp.lb.copy(), qp.ub.copy()
+    lb[0] = ub[0] = 0.1
+    fixed = dataclasses.replace(qp, lb=lb, ub=ub)
+    ref = reference_qp(qp.H, qp.g, qp.C, qp.l, qp.u, lb, ub)
+    sol = set_up(qp_backend_name, fixed).solve(qp.g)
+    assert sol.status is Status.OPTIMAL, sol.raw_status
+    np.testing.assert_allclose(sol.x, ref, atol=TOL[qp_backend_name], rtol=0)
+    assert sol.is_optimal(), sol.residuals
+
+
+def test_estimated_duals_equal_the_solvers_on_a_nondegenerate_optimum() -> None:
+    from ofmpc.solvers.kkt import estimate_duals
+
+    for seed in range(4):
+        qp = random_qp(seed)
+        sol = set_up("daqp", qp).solve(qp.g)
+        y, yb = estimate_duals(sol.data, sol.x)
+        np.testing.assert_allclose(y, sol.y_rows, atol=1e-8)
+        np.testing.assert_allclose(yb, sol.y_box, atol=1e-8)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(qp=well_posed_qps())
+def test_estimated_duals_accept_an_exact_optimum(qp: QPData) -> None:
+    """Without the solver's duals (as for a solver that gives none) the layer's estimate
+    still accepts DAQP's exact optimum."""
+    sol = set_up("daqp", qp).solve(qp.g)
+    if sol.status is Status.OPTIMAL:
+        bare = dataclasses.replace(sol, y_rows=None, y_box=None)
+        assert bare.residuals.duals in ("estimated", "none")
+        assert bare.is_optimal(ACCURACY), bare.residuals

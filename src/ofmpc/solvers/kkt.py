@@ -216,8 +216,8 @@ def estimate_duals(data: StepData, x: np.ndarray,
 def _active(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """+1 near the upper bound, -1 near the lower one (equal bounds: +1), else 0."""
     with np.errstate(invalid="ignore"):
-        up = np.abs(v - hi) <= 1e-7 * (1.0 + np.abs(hi))
-        down = np.abs(v - lo) <= 1e-7 * (1.0 + np.abs(lo))
+        up = np.isfinite(hi) & (np.abs(v - hi) <= 1e-7 * (1.0 + np.abs(hi)))
+        down = np.isfinite(lo) & (np.abs(v - lo) <= 1e-7 * (1.0 + np.abs(lo)))
     return np.where(up, 1, np.where(down, -1, 0))
 
 
