@@ -104,29 +104,38 @@ def main() -> None:
         f"default chunk {size} runs (~{size * run_s:.2f} s, target {TARGET_CHUNK_SECONDS} s)"
     )
     print(f"load average before: {os.getloadavg()[0]:.2f} (the 2 cores are shared)")
-    t_serial = best(lambda: run_study(study, engine="serial", progress=False), args.repeats)
-    print(f"serial (this process)        {t_serial:6.2f} s")
-    wall, busy = {}, {}
-    for w in (1, 2):
-        sums: list[float] = []
-
-        def one(w: int = w, sums: list[float] = sums) -> None:
-            sums.append(run_study(study, workers=w, progress=False)["wall_time"].sum())
-
-        wall[w] = best(one, args.repeats)
-        busy[w] = min(sums)
-        print(
-            f"processes, {w} worker{'s' if w > 1 else ' '}         {wall[w]:6.2f} s   runs kept "
-            f"the workers {busy[w] / (w * wall[w]):.0%} busy (the rest: start-up, driver, idle)"
-        )
-    t1, t2 = wall[1], wall[2]
+    configs = {
+        "serial (this process)": lambda: run_study(study, engine="serial", progress=False),
+        "processes, 1 worker": lambda: run_study(study, workers=1, progress=False),
+        "processes, 2 workers": lambda: run_study(study, workers=2, progress=False),
+    }
+    wall: dict[str, float] = {}
+    share: dict[str, float] = {}
+    for _ in range(args.repeats):  # interleaved, so that a burst of load hits all alike
+        for name, fn in configs.items():
+            t0 = time.perf_counter()
+            df = fn()
+            t = time.perf_counter() - t0
+            if t < wall.get(name, float("inf")):
+                wall[name] = t
+                share[name] = df["cpu_time"].sum() / df["wall_time"].sum()
+    for name, t in wall.items():
+        print(f"{name:28s} {t:6.2f} s   runs got {share[name]:.0%} of a CPU while running")
+    t_s, t1, t2 = (
+        wall["serial (this process)"],
+        wall["processes, 1 worker"],
+        wall["processes, 2 workers"],
+    )
     print(
         f"2 vs 1 worker: speed-up {t1 / t2:.2f}, efficiency {t1 / (2 * t2):.0%} (vs serial "
-        f"{t_serial / (2 * t2):.0%}); load average after {os.getloadavg()[0]:.2f}"
+        f"{t_s / (2 * t2):.0%}); load average after {os.getloadavg()[0]:.2f}"
     )
     try:
         tl = best(lambda: loky(study, size, 2), args.repeats)
-        print(f"joblib/loky, 2 workers       {tl:6.2f} s   (same chunks)")
+        print(
+            f"joblib/loky, 2 workers       {tl:6.2f} s   (same chunks; its workers are reused "
+            "between repeats, so start-up is not counted)"
+        )
     except ImportError:
         print("joblib not installed: loky not measured")
     try:

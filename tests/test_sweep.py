@@ -14,6 +14,7 @@ pd = pytest.importorskip("pandas")
 from ofmpc import ConfigurationError  # noqa: E402
 from ofmpc.sweep import (  # noqa: E402
     METRIC_COLUMNS,
+    TIMING_COLUMNS,
     expand,
     from_dict,
     load_results,
@@ -32,7 +33,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "studies"
 
 def metrics_of(df: pd.DataFrame) -> pd.DataFrame:
     """The reproducible part of a table: everything but the timings."""
-    drop = [c for c in ("step_median_us", "step_p99_us", "wall_time") if c in df]
+    drop = [c for c in TIMING_COLUMNS if c in df]
     return df.drop(columns=drop).sort_values("run", ignore_index=True)
 
 

@@ -92,10 +92,11 @@ def _elements(study: Study) -> tuple[list[list[list[float]]], list[list[list[flo
 
 def nominal_plant(study: Study) -> ARXModel:
     """The real plant without mismatch (every factor 1, no extra dead time)."""
-    return _plant(study, None)
+    return _plant(study, None)[0]
 
 
-def _plant(study: Study, rng: np.random.Generator | None) -> tuple[Any, dict[str, float]] | Any:
+def _plant(study: Study, rng: np.random.Generator | None) -> tuple[ARXModel, dict[str, float]]:
+    """The real plant and the drawn values (``rng`` None: no mismatch, no values)."""
     num, den = _elements(study)
     ny, nu = len(num), len(num[0])
     shape = (ny, nu)
@@ -119,9 +120,9 @@ def _plant(study: Study, rng: np.random.Generator | None) -> tuple[Any, dict[str
         plant = ARXModel.from_control(sys, dt=study.dt, delay=delay.tolist())
     except (OFMPCError, ValueError, TypeError) as exc:
         raise ConfigurationError(f"plant: {exc}") from exc
-    if rng is None:
-        return plant
     values: dict[str, float] = {}
+    if rng is None:
+        return plant, values
     for name, arr in (("gain", gain), ("time_constant", tau), ("delay", delay)):
         for i in range(ny):
             for j in range(nu):

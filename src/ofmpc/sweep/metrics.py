@@ -25,7 +25,8 @@ Over all outputs (sums for the integrals, worst case for the others):
 ``n_<status>``, ``n_path_<path>``, ``fallbacks``
     Steps per :class:`~ofmpc.Status` and per path; ``fallbacks = n_path_fallback``.
 ``step_median_us``, ``step_p99_us``
-    Median and 99th percentile of the controller's step time (timing: not reproducible).
+    Median and 99th percentile of the controller's step time; with ``wall_time`` and
+    ``cpu_time`` of the whole run (timings: not reproducible, excluded from comparisons).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ METRIC_COLUMNS = (
     *STATUS_COLUMNS,
     *PATH_COLUMNS,
 )
-TIMING_COLUMNS = ("step_median_us", "step_p99_us", "wall_time")
+TIMING_COLUMNS = ("step_median_us", "step_p99_us", "wall_time", "cpu_time")
 
 
 def _phases(*signals: np.ndarray) -> list[int]:
@@ -123,7 +124,7 @@ def _limit_metrics(traj: Trajectory, limits: Any, rtol: float) -> tuple[float, f
 def compute(
     traj: Trajectory, limits: Any, settings: dict[str, float], mpc_violation: float = 0.0
 ) -> dict[str, Any]:
-    """The metrics of :data:`METRIC_COLUMNS` and :data:`TIMING_COLUMNS` (but ``wall_time``)."""
+    """The metrics of :data:`METRIC_COLUMNS` and the step times of :data:`TIMING_COLUMNS`."""
     dt = float(traj.t[1] - traj.t[0]) if len(traj) > 1 else 1.0
     e = traj.e
     starts = _phases(traj.w, traj.input_disturbance, traj.output_disturbance)

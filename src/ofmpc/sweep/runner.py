@@ -121,7 +121,7 @@ def execute(study: Study, run: Run) -> dict[str, Any]:
         "study": study.digest,
     }
     row.update({key: _cell(value) for key, value in tuning.items()})
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         mpc, d = prepare(study, run)
         row.update(d.values)  # recorded before the loop runs: a failed row keeps its draws
@@ -134,6 +134,7 @@ def execute(study: Study, run: Run) -> dict[str, Any]:
         where = f" ({last[0].filename.rsplit(os.sep, 1)[-1]}:{last[0].lineno})" if last else ""
         row["error"] = f"{type(exc).__name__}: {exc}{where}"
     row["wall_time"] = time.perf_counter() - start
+    row["cpu_time"] = time.process_time() - cpu
     return row
 
 
