@@ -11,6 +11,7 @@ ORDER = (
     "constrained_tracking",
     "mimo_dead_times",
     "adaptive_tracking",
+    "robustness_sweep",
     "test_your_controller",
 )
 _OUT = Path(tempfile.gettempdir()) / "ofmpc-gallery-out"
