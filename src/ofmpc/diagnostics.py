@@ -516,8 +516,8 @@ def _nominal_transient(c: _Context) -> tuple[np.ndarray, float] | None:
         return None
     P = mpc.problem
     try:
-        twin = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar, form=mpc.form,
-                   limits=replace(mpc.limits, y_hard=True))
+        twin = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar,
+                   form=mpc.predictor.form, limits=replace(mpc.limits, y_hard=True))
     except Exception:  # noqa: BLE001 - a review never fails because of its own probe
         return None
     plant = as_plant(mpc.model)
@@ -527,8 +527,9 @@ def _nominal_transient(c: _Context) -> tuple[np.ndarray, float] | None:
         y = plant.output()
         ys.append(y)
         u = twin.step(y, w)
-        v = twin.last.verdict if twin.last is not None else None
-        if v is not None and v.rows is not None and twin.last.rung == "configured":
+        info = twin.last
+        v = None if info is None or info.rung != "configured" else info.verdict
+        if v is not None and v.rows is not None and v.multipliers is not None:
             on_y = v.rows >= twin.problem.m_hard  # C's rows: inputs first, then outputs
             if np.any(on_y):
                 worst = max(worst, 2.0 * float(np.abs(v.multipliers[on_y]).max()))
@@ -538,9 +539,9 @@ def _nominal_transient(c: _Context) -> tuple[np.ndarray, float] | None:
 
 def _output_limits_in_transient(c: _Context) -> Outcome:
     probe = _nominal_transient(c)
-    if probe is None:
-        return "info", "give w (a constant reference) to check the output limits' transient", None
     lim, w = c.lim, c.w
+    if probe is None or w is None:
+        return "info", "give w (a constant reference) to check the output limits' transient", None
     free_y = _free_transient(c)
     span = np.maximum(np.abs(w), 1e-12)
     near = []
@@ -564,7 +565,8 @@ def _free_transient(c: _Context) -> np.ndarray:
     from .simulation import simulate
 
     mpc, P = c.mpc, c.mpc.problem
-    free = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar, form=mpc.form)
+    free = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar,
+               form=mpc.predictor.form)
     return simulate(free, mpc.model, 3 * mpc.N, reference=c.w).y_true
 
 

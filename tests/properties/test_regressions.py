@@ -26,7 +26,8 @@ def test_simulate_takes_a_per_channel_vector_as_a_constant(name):
 
 def test_simulate_still_takes_a_siso_array_as_samples():
     model = ofmpc.ARXModel(a=[-0.5], b=[1.0], dt=0.1)
-    traj = ofmpc.simulate(ofmpc.MPC(model, N=5), model, 4, reference=[0.0, 1.0, 2.0])
+    traj = ofmpc.simulate(ofmpc.MPC(model, N=5), model, 4, reference=[0.0, 1.0, 2.0],
+                           hold_last=True)
     np.testing.assert_array_equal(traj.w[:, 0], [0.0, 1.0, 2.0, 2.0])
 
 

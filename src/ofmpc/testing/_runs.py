@@ -112,7 +112,7 @@ class Recorder:
 def run(mpc: MPC, plant: Any, steps: int, **signals: Any) -> tuple[Trajectory, list[StepRecord]]:
     """``ofmpc.simulate`` with every step recorded."""
     rec = Recorder(mpc)
-    traj = simulate(rec, plant, steps, **signals)
+    traj = simulate(rec, plant, steps, hold_last=True, **signals)
     return traj, rec.records
 
 
