@@ -364,63 +364,58 @@ class MPC:
         each solve gets what is left of it.
         """
         failures: list[str] = []
-        solve_time = 0.0
-        sol: Solution | None = None
+        status, solve_time, point = Status.ERROR, 0.0, np.zeros(0)
         for rung in self._rungs:
             P = rung.problem
             P.step_vectors(dn, hn, w, u_prev)
-            warm = None
             for backend in rung.backends:
                 budget = None
                 if time_limit is not None and backend.supports_time_limit:
                     budget = time_limit - (time.perf_counter() - t0)
                     if budget <= 0.0:
-                        sol = Solution(x=np.full(P.nz, np.nan), status=Status.TIME_LIMIT,
-                                       raw_status="the step's time budget was spent")
-                        failures.append(f"{backend.name}: budget spent")
-                        break
+                        failures.append(f"{backend.name}: the step's time budget was spent")
+                        return self._fallback(u_prev, lo, hi, _failed(
+                            Status.TIME_LIMIT, failures, point), solve_time)
+                warm = None
                 if self.options["warm_start"] and backend.supports_warm_start:
-                    warm = self._warm(P) if warm is None else warm
+                    warm = self._warm(P)
                 sol = backend.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm,
                                     time_limit=budget)
                 solve_time += sol.solve_time
-                if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
-                    x = sol.x
-                    if x.shape == (P.nz,) and np.isfinite(x).all():
-                        verdict = rung.check.refine(x, P.g, P.l, P.u)
-                        if verdict.ok:
-                            z = cast(np.ndarray, verdict.z)
-                            self._plan = z[: P.nv].copy()
-                            raw = sol.raw_status
-                            if verdict.changes:
-                                raw += f" (refined: {verdict.changes} active-set corrections)"
-                            accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=raw,
-                                                iterations=sol.iterations,
-                                                solve_time=sol.solve_time)
-                            return _Outcome(z, accepted, "qp", backend.name, P, rung.name,
-                                            None, solve_time, 0.0, verdict)
-                        failures.append(f"{backend.name}: {sol.raw_status}; optimality "
-                                        f"check: {verdict.reason}")
-                        sol = Solution(x=x, status=Status.INACCURATE,
-                                       raw_status=failures[-1], iterations=sol.iterations,
-                                       solve_time=sol.solve_time)
-                        continue
-                    failures.append(f"{backend.name}: {sol.raw_status} (verification: the "
-                                    f"plan is not a finite vector of size {P.nz})")
-                    sol = Solution(x=np.full(P.nz, np.nan), status=Status.INACCURATE,
-                                   raw_status=failures[-1], iterations=sol.iterations,
-                                   solve_time=sol.solve_time)
+                verdict, status, why = self._verify(rung, sol)
+                if verdict is None:
+                    failures.append(f"{backend.name}: {why}")
+                    if P is self.problem:  # the rejected point, for last.violation
+                        point = sol.x if sol.candidate is None else sol.candidate
                     continue
-                failures.append(f"{backend.name}: {sol.raw_status}")
-            else:
-                continue
-            break  # the budget was spent
-        if sol is None:  # not reached: a constrained controller has a rung with a backend
-            sol = Solution(x=np.zeros(0), status=Status.ERROR, raw_status="no QP backend")
-        if len(failures) > 1:
-            sol = Solution(x=sol.x, status=sol.status, raw_status="; ".join(failures),
-                           iterations=sol.iterations, solve_time=sol.solve_time)
-        return self._fallback(u_prev, lo, hi, sol, solve_time)
+                z = cast(np.ndarray, verdict.z)
+                self._plan = z[: P.nv].copy()
+                if verdict.changes:
+                    why += f" (refined: {verdict.changes} active-set corrections)"
+                accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=why,
+                                    iterations=sol.iterations, solve_time=sol.solve_time)
+                return _Outcome(z, accepted, "qp", backend.name, P, rung.name, None,
+                                solve_time, 0.0, verdict)
+        return self._fallback(u_prev, lo, hi, _failed(status, failures, point), solve_time)
+
+    @staticmethod
+    def _verify(rung: _Rung, sol: Solution) -> tuple[Any, Status, str]:
+        """``(verdict, status, text)``: the verdict when the solver's point (or, stopped at
+        its iteration limit, its last iterate) proves optimal, else None with the status
+        to report and why."""
+        P, raw = rung.problem, sol.raw_status
+        if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
+            x, status = sol.x, Status.INACCURATE
+        elif sol.status is Status.ITERATION_LIMIT and sol.candidate is not None:
+            x, status, raw = sol.candidate, sol.status, f"{raw} (last iterate)"
+        else:
+            return None, sol.status, raw
+        if x.shape != (P.nz,) or not np.isfinite(x).all():
+            return None, status, f"{raw} (verification: the plan is not a finite vector)"
+        verdict = rung.check.refine(x, P.g, P.l, P.u)
+        if not verdict.ok:
+            return None, status, f"{raw}; optimality check: {verdict.reason}"
+        return verdict, Status.OPTIMAL, raw
 
     def _warm(self, P: Problem) -> np.ndarray | None:
         """The warm start for problem ``P``: the last plan shifted, zero slacks."""
@@ -455,7 +450,7 @@ class MPC:
         z = np.concatenate([v, np.zeros(P.ns)])
         x = sol.x
         violation = P.violation(x, self.options["limit_tol"], soft=False) if (
-            x.shape == (P.nz,)) else np.inf
+            x.shape == (P.nz,) and x.size) else 0.0
         return _Outcome(z, sol, "fallback", self.qp.name if self.qp else "", P, "", None,
                         solve_time, violation)
 
@@ -618,6 +613,12 @@ class MPC:
 
 
 _QR_SOLVED = Solution(x=np.zeros(0), status=Status.OPTIMAL, raw_status="solved")
+
+
+def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:
+    """The Solution reported on a fallback: the last failure's status, every reason, and
+    the last rejected point of the configured rung (its hard-limit violation is reported)."""
+    return Solution(x=point, status=status, raw_status="; ".join(failures))
 
 
 class _Outcome:

@@ -99,6 +99,10 @@ class Solution:
         :attr:`Status.INFEASIBLE` they are the Farkas certificate the layer checked.
     data
         The step's QP data the residuals are computed from (set by the layer).
+    candidate
+        On a solve stopped by an iteration or time limit: the solver's last iterate, when
+        finite, for a caller that verifies it itself (the MPC controller refines it on its
+        active set and applies it only if it proves optimal); ``x`` stays all NaN.
     """
 
     x: np.ndarray
@@ -110,6 +114,7 @@ class Solution:
     y_rows: np.ndarray | None = None
     y_box: np.ndarray | None = None
     data: StepData | None = field(default=None, repr=False, compare=False)
+    candidate: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def found(self) -> bool:
@@ -363,6 +368,16 @@ class Backend(ABC):
         if status is Status.INFEASIBLE:
             sol = self._failed(status, raw, t, iterations)
             return replace(sol, y_rows=y_rows, y_box=y_box, data=self._data(self._step))
+        if status is Status.ITERATION_LIMIT or status is Status.TIME_LIMIT:
+            sol = self._failed(status, raw, t, iterations)
+            try:
+                it = np.asarray(x, dtype=float)
+            except (TypeError, ValueError):
+                return sol
+            n = self.qp.n if self.qp is not None else -1
+            if it.shape == (n,) and np.isfinite(it).all():
+                return replace(sol, candidate=it.copy())
+            return sol
         if status is not Status.OPTIMAL and status is not Status.INACCURATE:
             return self._failed(status, raw, t, iterations)
         x = np.asarray(x, dtype=float)

@@ -189,8 +189,10 @@ class OSQPBackend(Backend):
             raise KeyboardInterrupt("osqp: interrupted (SIGINT)")
         status = _STATUS.get(name, Status.ERROR)
         raw = str(info.status)
-        if status in (Status.OPTIMAL, Status.INACCURATE) and (x == OSQP_FAKE_NAN).any():
-            status, raw = Status.ERROR, f"{raw} (but x holds OSQP's NaN value)"
+        if (x == OSQP_FAKE_NAN).any():
+            if status in (Status.OPTIMAL, Status.INACCURATE):
+                status, raw = Status.ERROR, f"{raw} (but x holds OSQP's NaN value)"
+            x = None  # never a candidate iterate either
         y_rows, y_box = self._duals(y)
         return self._finish(x, status, raw, int(info.iter), g, t, y_rows, y_box)
 
