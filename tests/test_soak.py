@@ -80,7 +80,8 @@ def test_soak():
     total = Compensated()
     w, d_in, d_out = 0.0, 0.0, 0.0
     paths, statuses, faults, injected = Counter(), Counter(), Counter(), Counter()
-    worst_violation = worst_drift = worst_restart = 0.0
+    worst_violation = worst_drift = worst_restart = worst_du = 0.0
+    verified_iterates = 0
     rejected = holds = 0
     pending: tuple[str, np.ndarray, np.ndarray] | None = None
     prev_plan = None
@@ -128,7 +129,11 @@ def test_soak():
             kind = pending[0]
             status = mpc.qp.injected[-1]
             injected[(kind, status.value)] += 1
-            if status is not Status.OPTIMAL:  # a one-iteration solve can succeed
+            if status is not Status.OPTIMAL and info.path == "qp":
+                # the last iterate of a stopped solve, proved optimal by the check
+                assert "last iterate" in info.raw_status and info.status is Status.OPTIMAL
+                verified_iterates += 1
+            elif status is not Status.OPTIMAL:  # a one-iteration solve can succeed
                 assert status in DOCUMENTED[kind], (k, kind, status)
                 assert info.path == "fallback" and info.status is status
                 lo = max(du_lo, u_lo - u_before)
@@ -138,6 +143,7 @@ def test_soak():
         # every step: finite, within the hard limits, bookkeeping exact to rounding
         assert math.isfinite(uk) and math.isfinite(y)
         worst_violation = max(worst_violation, duk - du_hi, du_lo - duk, uk - u_hi, u_lo - uk, 0.0)
+        worst_du = max(worst_du, duk - du_hi, du_lo - duk, 0.0)
         total.add(duk)
         drift = abs((uk - u0) - total.value)
         worst_drift = max(worst_drift, drift)
@@ -159,15 +165,21 @@ def test_soak():
         "rejected": rejected,
         "holds": holds,
         "max_hard_violation": worst_violation,
+        "max_du_violation": worst_du,
+        "verified_last_iterates": verified_iterates,
         "max_bookkeeping_drift": worst_drift,
         "max_restart_move_difference": worst_restart,
         "final_u_minus_u0": uk - u0,
     }
     print("\nsoak:", report)
-    assert worst_violation <= 1e-9
+    # the applied move is projected onto the hard limits after verification: du exactly,
+    # u = u_{k-1} + du to the rounding of that addition (1e-12 relative)
+    assert worst_du == 0.0
+    assert worst_violation <= 1e-12 * 1.6
     # u_k = u_{k-1} + du_k in floats: a rounding error of at most eps |u| per step
     assert worst_drift <= STEPS * np.finfo(float).eps * 2.0
     assert worst_restart <= 1e-9
     assert paths["qp"] > STEPS // 20 and paths["fast"] > STEPS // 5  # limits really active
     assert sum(n for (_, s), n in injected.items() if s != "optimal") > 0
-    assert fallbacks == sum(n for (_, s), n in injected.items() if s != "optimal")
+    assert fallbacks + verified_iterates == sum(
+        n for (_, s), n in injected.items() if s != "optimal")
