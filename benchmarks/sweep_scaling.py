@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import os
 import re
+import resource
 import statistics
 import time
 from pathlib import Path
@@ -45,6 +46,15 @@ def best(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and of its reaped children (the pool's workers)."""
+    me, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def chunks_of(study, size: int):
@@ -111,16 +121,23 @@ def main() -> None:
     }
     wall: dict[str, float] = {}
     share: dict[str, float] = {}
+    useful: dict[str, float] = {}
     for _ in range(args.repeats):  # interleaved, so that a burst of load hits all alike
         for name, fn in configs.items():
+            cpu0 = cpu_seconds()
             t0 = time.perf_counter()
             df = fn()
             t = time.perf_counter() - t0
+            spent = cpu_seconds() - cpu0  # driver + workers (reaped at pool shutdown)
             if t < wall.get(name, float("inf")):
                 wall[name] = t
                 share[name] = df["cpu_time"].sum() / df["wall_time"].sum()
+                useful[name] = df["cpu_time"].sum() / spent
     for name, t in wall.items():
-        print(f"{name:28s} {t:6.2f} s   runs got {share[name]:.0%} of a CPU while running")
+        print(
+            f"{name:28s} {t:6.2f} s   runs got {share[name]:.0%} of a CPU while running; "
+            f"{useful[name]:.0%} of the CPU time spent was the runs'"
+        )
     t_s, t1, t2 = (
         wall["serial (this process)"],
         wall["processes, 1 worker"],
