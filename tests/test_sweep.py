@@ -286,3 +286,46 @@ def test_cli_sweep_report_and_errors(tmp_path, capsys):
     assert "study.samples: expected a positive integer" in capsys.readouterr().err
     assert main(["sweep", "report", str(tmp_path / "nothing")]) == 2
     assert "not the output of a sweep" in capsys.readouterr().err
+
+
+def test_a_sweep_killed_for_real_resumes_without_losing_or_redoing_rows(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    study = tmp_path / "s.toml"
+    study.write_text(
+        TOML.replace("samples = 2", "samples = 30").replace("steps = 120", "steps = 300")
+    )
+    out = tmp_path / "o"
+    cmd = [
+        sys.executable,
+        "-m",
+        "ofmpc.cli",
+        "sweep",
+        str(study),
+        "--out",
+        str(out),
+        "--serial",
+        "--chunk-size",
+        "1",
+        "--quiet",
+        "--no-figures",
+    ]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(list((out / "parts").glob("part-*.parquet"))) < 5:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        assert time.monotonic() < deadline, "the sweep wrote no rows"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = load_results(out)
+    assert 5 <= len(before) < 60 and not (out / "runs.parquet").exists()
+    after = run_study(load_study(study), out, engine="serial", resume=True, progress=False)
+    assert sorted(after["run"]) == list(range(60))
+    kept = after.set_index("run").loc[before["run"], "wall_time"].to_numpy()
+    assert (kept == before["wall_time"].to_numpy()).all()  # the same rows: not run again
