@@ -263,6 +263,13 @@ def test_output_folder_guards(tmp_path):
     with pytest.raises(ConfigurationError, match="--resume: .* holds another study"):
         run_study(other, tmp_path / "o", engine="serial", resume=True, progress=False)
     assert len(load_results(tmp_path / "o")) == 2
+    with pytest.raises(ConfigurationError, match="--workers: expected a positive integer"):
+        run_study(study, tmp_path / "w", workers=0, progress=False)
+    with pytest.raises(ConfigurationError, match="chunk_size: expected a positive integer"):
+        run_study(study, tmp_path / "w", engine="serial", chunk_size=0, progress=False)
+    with pytest.raises(ConfigurationError, match="engine: expected 'serial', 'processes'"):
+        run_study(study, tmp_path / "w", engine="local", progress=False)
+    assert not (tmp_path / "w").exists()  # a bad engine leaves no output folder behind
 
 
 def test_cli_sweep_report_and_errors(tmp_path, capsys):

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
+from ..exceptions import ConfigurationError
 from .engines import SerialEngine, make_engine
 from .runner import Run, _cell, execute, expand, run_chunk
 from .store import Store, _pandas, order_columns, restore_dtypes
@@ -116,9 +117,16 @@ def run_study(
     pd = _pandas()
     if not isinstance(study, Study):
         study = load_study(study)
+    if chunk_size is not None and (isinstance(chunk_size, bool) or int(chunk_size) < 1):
+        raise ConfigurationError(f"chunk_size: expected a positive integer, found {chunk_size!r}")
+    eng = make_engine(engine, workers)  # first: a bad engine leaves no output folder behind
     store = Store(out, study) if out is not None else None
-    if store is not None:
-        store.open(resume)
+    try:
+        if store is not None:
+            store.open(resume)
+    except BaseException:
+        eng.close()
+        raise
     done = store.done() if store is not None and resume else set()
     pending = [r for r in expand(study) if r.run not in done]
     kept: list[dict[str, Any]] = []
@@ -131,7 +139,6 @@ def run_study(
             kept.extend(rows)
         bar.update(rows)
 
-    eng = make_engine(engine, workers)
     try:
         if pending and chunk_size is None and not isinstance(eng, SerialEngine):
             pilot = pending.pop(0)  # its row is kept: a run is the same on every engine
