@@ -336,3 +336,35 @@ def test_a_sweep_killed_for_real_resumes_without_losing_or_redoing_rows(tmp_path
     assert sorted(after["run"]) == list(range(60))
     kept = after.set_index("run").loc[before["run"], "wall_time"].to_numpy()
     assert (kept == before["wall_time"].to_numpy()).all()  # the same rows: not run again
+
+
+def test_sensitivity_tells_which_draws_break_a_tuning():
+    from ofmpc.sweep import sensitivity as sv
+
+    study = from_dict(study_dict())
+    n = 8
+    df = pd.DataFrame(
+        {
+            "run": range(2 * n),
+            "tuning": [0] * n + [1] * n,
+            "sample": list(range(n)) * 2,
+            "seed": 7,
+            "study": "x",
+            "Qu": [0.1] * n + [1.0] * n,
+            "gain": [0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5] * 2,
+            "delay": [0, 1] * n,
+            "noise": 0.0,
+            "offset_free": [True] * 6 + [False] * 2 + [True] * n,
+            "within_limits": True,
+            "outcome": ["ok"] * (2 * n - 1) + ["error"],
+            "error": "",
+        }
+    )
+    assert sv.drawn_columns(study, df) == ["gain", "delay"]  # noise does not vary
+    sens = sv.sensitivity(study, df)
+    assert sv.telling(sens) == ["gain", "delay"]
+    gain = sens[sens["column"] == "gain"]
+    assert list(gain.loc[gain["tuning"] == 0, "robust"]) == [1.0, 1.0, 1.0, 0.0]  # quartiles
+    assert list(gain.loc[gain["tuning"] == 1, "robust"]) == [1.0, 1.0, 1.0, 0.5]  # the error
+    text = sv.markdown(sens, ["delay"], {0: "Qu=0.1", 1: "Qu=1.0"})
+    assert "| delay | plants | Qu=0.1 | Qu=1.0 |" in text and "| 0 | 4 | 75% | 100% |" in text

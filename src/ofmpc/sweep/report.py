@@ -5,7 +5,9 @@
 * ``figures/distributions.png``: metric distributions per tuning (box plots);
 * ``figures/heatmap.png``: the tuning grid (its two longest axes) coloured by the fraction
   of runs offset-free and within limits, and by the median IAE;
-* ``figures/worst.png``: the trajectories of the worst runs by IAE, replayed from their rows.
+* ``figures/worst.png``: the trajectories of the worst runs by IAE, replayed from their rows;
+* ``figures/sensitivity.png`` and, in ``summary.md``, the tables of the three most telling
+  draws: the robust fraction per tuning against each drawn value (:mod:`.sensitivity`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from . import sensitivity as sv
 from .store import Store
 from .study import Study
 
@@ -191,6 +194,9 @@ def write_report(out: str | Path, *, figures: bool = True, worst: int = 4) -> st
         return f"{out}: no rows yet\n"
     table = summary(study, df)
     text = markdown(study, table)
+    sens = sv.sensitivity(study, df)
+    labels = dict(zip(table["tuning"], table["label"], strict=True))
+    text += sv.markdown(sens, sv.telling(sens), labels)
     failed = df[df["outcome"] != "ok"]
     if len(failed):
         text += f"\n{len(failed)} run(s) failed; first: run {failed.iloc[0]['run']} (sample "
@@ -201,4 +207,10 @@ def write_report(out: str | Path, *, figures: bool = True, worst: int = 4) -> st
     table.to_csv(out / "summary.csv", index=False)
     if figures:
         _figures(study, df, table, out / "figures", worst, out)
+        if len(sens):
+            import matplotlib.pyplot as plt
+
+            ranked = sv.telling(sens, k=12)
+            ranked += [c for c in dict.fromkeys(sens["column"]) if c not in ranked]
+            sv.figure(sens, ranked, labels, out / "figures", plt)
     return text
