@@ -368,3 +368,16 @@ def test_sensitivity_tells_which_draws_break_a_tuning():
     assert list(gain.loc[gain["tuning"] == 1, "robust"]) == [1.0, 1.0, 1.0, 0.5]  # the error
     text = sv.markdown(sens, ["delay"], {0: "Qu=0.1", 1: "Qu=1.0"})
     assert "| delay | plants | Qu=0.1 | Qu=1.0 |" in text and "| 0 | 4 | 75% | 100% |" in text
+
+
+def test_without_pyarrow_the_tables_are_csv_and_read_back_the_same(tmp_path, monkeypatch):
+    from ofmpc.sweep import store
+
+    study = from_dict(study_dict(study__samples=2))
+    parquet = run_study(study, tmp_path / "p", engine="serial", progress=False)
+    monkeypatch.setattr(store, "table_format", lambda: "csv")
+    csv = run_study(study, tmp_path / "c", engine="serial", progress=False)
+    assert (tmp_path / "c" / "runs.csv").exists() and not (tmp_path / "c" / "runs.parquet").exists()
+    back = load_results(tmp_path / "c")
+    pd.testing.assert_frame_equal(metrics_of(back), metrics_of(parquet), check_dtype=False)
+    pd.testing.assert_frame_equal(metrics_of(csv), metrics_of(parquet), check_dtype=False)

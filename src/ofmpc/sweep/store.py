@@ -122,8 +122,8 @@ class Store:
         if "outcome" in df:  # a lost row never hides the row of its run that came later
             df = df.sort_values("outcome", key=lambda o: o != "lost", kind="stable")
         df = df.drop_duplicates("run", keep="last").sort_values("run", ignore_index=True)
-        if "error" in df:
-            df["error"] = df["error"].fillna("")
+        if "error" in df:  # empty in every row: CSV reads it back as NaN floats
+            df["error"] = [v if isinstance(v, str) else "" for v in df["error"]]
         return restore_dtypes(df[order_columns(list(df.columns), self.study)], self.study)
 
     def done(self) -> set[int]:
