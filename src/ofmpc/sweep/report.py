@@ -145,6 +145,7 @@ def _heatmap(study: Study, table: Any, folder: Path, plt: Any) -> Path:
                 ha="center",
                 va="center",
                 fontsize=8,
+                color="white" if cmap == "viridis" and im.norm(v) < 0.5 else "black",
             )
         ax.set_xticks(range(vals.shape[1]), [str(c) for c in pivot.columns], fontsize=8)
         ax.set_yticks(range(vals.shape[0]), [str(i) for i in pivot.index], fontsize=8)
