@@ -7,11 +7,12 @@ import pytest
 
 pd = pytest.importorskip("pandas")
 
-from ofmpc.sweep import from_dict, run_study  # noqa: E402
+from ofmpc.cli import main  # noqa: E402
+from ofmpc.sweep import from_dict, load_results, load_study, run_study  # noqa: E402
 from ofmpc.sweep.driver import chunk_size_for  # noqa: E402
 from ofmpc.sweep.engines import ProcessEngine, SerialEngine  # noqa: E402
 
-from .sweep_cases import study_dict  # noqa: E402
+from .sweep_cases import TOML, study_dict  # noqa: E402
 from .test_sweep import metrics_of  # noqa: E402
 
 # QR fast path and DAQP on the limited steps; noise on half the samples
@@ -55,8 +56,15 @@ def test_dask_local_cluster_equals_serial_bit_for_bit(serial, tmp_path):
             progress=False,
         )
         assert client.status == "running"  # a Client given by the caller stays open
+        study = tmp_path / "s.toml"
+        study.write_text(TOML)
+        cmd = ["sweep", str(study), "--scheduler", cluster.scheduler_address, "--quiet"]
+        assert main([*cmd, "--out", str(tmp_path / "cli"), "--no-figures"]) == 0
     pd.testing.assert_frame_equal(metrics_of(df), metrics_of(serial), check_exact=True)
     pd.testing.assert_frame_equal(metrics_of(again), metrics_of(serial), check_exact=True)
+    by_cli = load_results(tmp_path / "cli")
+    direct = run_study(load_study(study), engine="serial", progress=False)
+    pd.testing.assert_frame_equal(metrics_of(by_cli), metrics_of(direct), check_exact=True)
 
 
 class _LosingEngine(SerialEngine):
