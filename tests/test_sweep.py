@@ -263,6 +263,13 @@ def test_output_folder_guards(tmp_path):
     with pytest.raises(ConfigurationError, match="--resume: .* holds another study"):
         run_study(other, tmp_path / "o", engine="serial", resume=True, progress=False)
     assert len(load_results(tmp_path / "o")) == 2
+    with pytest.raises(ConfigurationError, match="--workers: expected a positive integer"):
+        run_study(study, tmp_path / "w", workers=0, progress=False)
+    with pytest.raises(ConfigurationError, match="chunk_size: expected a positive integer"):
+        run_study(study, tmp_path / "w", engine="serial", chunk_size=0, progress=False)
+    with pytest.raises(ConfigurationError, match="engine: expected 'serial', 'processes'"):
+        run_study(study, tmp_path / "w", engine="local", progress=False)
+    assert not (tmp_path / "w").exists()  # a bad engine leaves no output folder behind
 
 
 def test_cli_sweep_report_and_errors(tmp_path, capsys):
@@ -286,3 +293,91 @@ def test_cli_sweep_report_and_errors(tmp_path, capsys):
     assert "study.samples: expected a positive integer" in capsys.readouterr().err
     assert main(["sweep", "report", str(tmp_path / "nothing")]) == 2
     assert "not the output of a sweep" in capsys.readouterr().err
+
+
+def test_a_sweep_killed_for_real_resumes_without_losing_or_redoing_rows(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    study = tmp_path / "s.toml"
+    study.write_text(
+        TOML.replace("samples = 2", "samples = 30").replace("steps = 120", "steps = 300")
+    )
+    out = tmp_path / "o"
+    cmd = [
+        sys.executable,
+        "-m",
+        "ofmpc.cli",
+        "sweep",
+        str(study),
+        "--out",
+        str(out),
+        "--serial",
+        "--chunk-size",
+        "1",
+        "--quiet",
+        "--no-figures",
+    ]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(list((out / "parts").glob("part-*.parquet"))) < 5:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        assert time.monotonic() < deadline, "the sweep wrote no rows"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = load_results(out)
+    assert 5 <= len(before) < 60 and not (out / "runs.parquet").exists()
+    after = run_study(load_study(study), out, engine="serial", resume=True, progress=False)
+    assert sorted(after["run"]) == list(range(60))
+    kept = after.set_index("run").loc[before["run"], "wall_time"].to_numpy()
+    assert (kept == before["wall_time"].to_numpy()).all()  # the same rows: not run again
+
+
+def test_sensitivity_tells_which_draws_break_a_tuning():
+    from ofmpc.sweep import sensitivity as sv
+
+    study = from_dict(study_dict())
+    n = 8
+    df = pd.DataFrame(
+        {
+            "run": range(2 * n),
+            "tuning": [0] * n + [1] * n,
+            "sample": list(range(n)) * 2,
+            "seed": 7,
+            "study": "x",
+            "Qu": [0.1] * n + [1.0] * n,
+            "gain": [0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5] * 2,
+            "delay": [0, 1] * n,
+            "noise": 0.0,
+            "offset_free": [True] * 6 + [False] * 2 + [True] * n,
+            "within_limits": True,
+            "outcome": ["ok"] * (2 * n - 1) + ["error"],
+            "error": "",
+        }
+    )
+    assert sv.drawn_columns(study, df) == ["gain", "delay"]  # noise does not vary
+    sens = sv.sensitivity(study, df)
+    assert sv.telling(sens) == ["gain", "delay"]
+    gain = sens[sens["column"] == "gain"]
+    assert list(gain.loc[gain["tuning"] == 0, "robust"]) == [1.0, 1.0, 1.0, 0.0]  # quartiles
+    assert list(gain.loc[gain["tuning"] == 1, "robust"]) == [1.0, 1.0, 1.0, 0.5]  # the error
+    text = sv.markdown(sens, ["delay"], {0: "Qu=0.1", 1: "Qu=1.0"})
+    assert "| delay | plants | Qu=0.1 | Qu=1.0 |" in text and "| 0 | 4 | 75% | 100% |" in text
+
+
+def test_without_pyarrow_the_tables_are_csv_and_read_back_the_same(tmp_path, monkeypatch):
+    from ofmpc.sweep import store
+
+    study = from_dict(study_dict(study__samples=2))
+    parquet = run_study(study, tmp_path / "p", engine="serial", progress=False)
+    monkeypatch.setattr(store, "table_format", lambda: "csv")
+    csv = run_study(study, tmp_path / "c", engine="serial", progress=False)
+    assert (tmp_path / "c" / "runs.csv").exists() and not (tmp_path / "c" / "runs.parquet").exists()
+    back = load_results(tmp_path / "c")
+    pd.testing.assert_frame_equal(metrics_of(back), metrics_of(parquet), check_dtype=False)
+    pd.testing.assert_frame_equal(metrics_of(csv), metrics_of(parquet), check_dtype=False)
