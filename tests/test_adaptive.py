@@ -123,7 +123,7 @@ def test_switch_keeps_the_controller_history():
         plant.advance(mpc.step(plant.output(), 1.0))
     other = ARXModel(a=[-1.7, 0.75], b=[0.008, 0.006], dt=0.1)
     continued = MPC(other, **options)
-    continued.restore(mpc.mpc.state())
+    continued.restore(mpc.mpc.state(), same_model=False)  # a hand-over, on purpose
     restarted = MPC(other, **options)
     restarted.reset(u=mpc.u_prev)
     mpc.set_model(other)

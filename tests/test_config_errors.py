@@ -334,7 +334,7 @@ CASES = [
         "unknown option",
         lambda: paper(horizon=3),
         InvalidOptionError,
-        r"^MPC: unknown option\(s\) \['horizon'\]; accepted: \['explicit_gain', 'fast_path', ",
+        r"^MPC: unknown option\(s\) \['horizon'\]; accepted: \['data_range', 'explicit_gain', ",
     ),
     (
         "fast_path not bool",

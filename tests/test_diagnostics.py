@@ -357,11 +357,12 @@ def test_unprimed_measured_state_space_state_restores():
 
 
 @needs_qp
-def test_time_budget_a_backend_would_ignore_is_a_warning():
+def test_time_budget_a_backend_would_ignore_is_refused():
     lim = Limits(du_min=-0.08, du_max=0.08)
     assert MPC(PAPER, N=10).review()["time_budget"].severity == "info"
     f = MPC(PAPER, N=10, limits=lim, solver="daqp", time_limit=1e-3).review()["time_budget"]
     assert f.severity == "info" and f.value == 1e-3
-    if "proxsuite" in ofmpc.available_backends():
-        f = MPC(PAPER, N=10, limits=lim, solver="proxsuite", time_limit=1e-3).review()
-        assert f["time_budget"].severity == "warning" and "ignored by proxsuite" in str(f)
+    if "proxsuite" in ofmpc.available_backends():  # it cannot be stopped: no budget holds
+        with pytest.raises(ofmpc.exceptions.ConfigurationError,
+                           match=r"^time_limit: the backend\(s\) \['proxsuite'\] cannot"):
+            MPC(PAPER, N=10, limits=lim, solver="proxsuite", time_limit=1e-3)

@@ -149,7 +149,8 @@ def test_rejected_step_leaves_state_exactly_unchanged(name):
 def test_data_that_overflow_the_plan_are_rejected():
     # a gain of ~1e6 from y to du: y = 1e150 is in range, but its plan overflows
     tiny = ARXModel(a=[-0.5], b=[1e-6])
-    mpc, twin = MPC(tiny, N=5, Qu=1e-6), MPC(tiny, N=5, Qu=1e-6)
+    wide = {"data_range": 1e150}  # the default range (1e9) would refuse y = 1e150 first
+    mpc, twin = MPC(tiny, N=5, Qu=1e-6, **wide), MPC(tiny, N=5, Qu=1e-6, **wide)
     mpc.step(0.1, 0.0)
     twin.step(0.1, 0.0)
     before = mpc.state()
@@ -563,16 +564,18 @@ def test_time_budget_gives_documented_status_and_fallback(name):
     for m in (mpc, twin):
         m.step([0.0, 0.0], [5.0, -5.0])
     plan, u_prev = mpc.last.plan.copy(), mpc.u_prev
+    doc = expected(name)[2]
+    assert mpc.qp.supports_time_limit == (doc is not None)
+    if doc is None:  # it cannot be stopped: a budget is refused, the state unchanged
+        before = mpc.state()
+        with pytest.raises(InvalidOptionError, match=r"^time_limit: the backend\(s\)"):
+            mpc.step([0.01, -0.01], [-5.0, 5.0], time_limit=1e-9)
+        assert_same_state(before, mpc.state())
+        return
     t0 = time.perf_counter()
     mpc.step([0.01, -0.01], [-5.0, 5.0], time_limit=1e-9)  # the working set turns over
     elapsed = time.perf_counter() - t0
     twin.step([0.01, -0.01], [-5.0, 5.0])
-    doc = expected(name)[2]
-    assert mpc.qp.supports_time_limit == (doc is not None)
-    if doc is None:  # no time limit: documented as ignored, so the step is as without
-        assert mpc.last.status is twin.last.status and mpc.last.path == twin.last.path
-        np.testing.assert_allclose(mpc.last.z, twin.last.z, rtol=0, atol=1e-12)
-        return
     info = mpc.last
     assert info.status in doc and info.path == "fallback", info
     np.testing.assert_allclose(info.du, shifted_clipped(mpc, plan, u_prev), atol=1e-12)

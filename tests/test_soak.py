@@ -42,7 +42,9 @@ MODEL = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
 LIMITS = Limits(du_min=-0.08, du_max=0.08, u_min=-0.2, u_max=1.6, y_max=1.3)
 #: The plant: the model with its gain +8 % and its poles moved (stable, mismatched).
 PLANT_A, PLANT_B = (-1.805, 0.816), (0.0056, 0.0052)
-DOCUMENTED = {"iteration_limit": {Status.ITERATION_LIMIT}, "infeasible": {Status.INFEASIBLE}}
+#: DAQP gives no infeasibility certificate, so its "infeasible" is reported INACCURATE
+#: (the solver layer keeps INFEASIBLE for checked certificates only).
+DOCUMENTED = {"iteration_limit": {Status.ITERATION_LIMIT}, "infeasible": {Status.INACCURATE}}
 
 
 def new_controller() -> MPC:

@@ -191,6 +191,9 @@ def test_a_run_that_raises_is_a_row_with_its_error_and_seed(tmp_path):
     # a plant gain 40 times the model's: the loop is unstable, y overflows and step() raises
     data = study_dict(plant__gain={"choice": [1.0, 40.0]}, study__steps=600, study__samples=6)
     data["controller"].pop("limits")
+    # the whole float range: only the diverging gain-40 loops overflow it in 600 steps (at
+    # the default data_range of 1e9 some slower divergences stop too)
+    data["controller"]["data_range"] = 1e150
     df = run_study(from_dict(data), engine="serial", progress=False)
     failed = df[df["outcome"] == "error"]
     assert 0 < len(failed) < len(df)

@@ -53,6 +53,9 @@ def reference(w: Any, ny: int, N: int, No: int) -> np.ndarray:
         elif arr.ndim == 1 and ny == 1 and arr.size > 1:
             arr = arr[:, None]
         if arr.ndim == 2 and arr.shape[1] == ny and arr.shape[0] >= 1:
+            if not all_bounded(arr):  # the whole preview, rows beyond N included
+                raise MeasurementError(f"w: {FINITE_MESSAGE} in the whole preview, found "
+                                       f"{reprlib.repr(arr)}")
             K = arr.shape[0]
             if K < N:  # a short preview holds its last value
                 arr = np.vstack([arr, np.repeat(arr[-1:], N - K, axis=0)])

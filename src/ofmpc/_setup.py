@@ -7,12 +7,17 @@ import numbers
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import scipy.linalg
 
 from .exceptions import BackendNotAvailable, ConfigurationError, InvalidOptionError
-from .solvers import Backend, available_backends, default_qp_backend, get_backend
+from .problem import Problem
+from .refine import ActiveSetCheck
+from .solvers import Backend, available_backends, default_qp_backend, get_backend, unconstrained_qp
+from .solvers.qr_ import QRBackend
 
 if TYPE_CHECKING:
-    from .problem import Problem
+    from .limits import Limits
+    from .predictor import Predictor
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "fast_path": True,
@@ -21,6 +26,8 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "time_limit": None,
     "explicit_gain": False,
     "kkt_tol": 1e-9,
+    "data_range": 1e9,
+    "u_window": None,
 }
 
 
@@ -57,9 +64,70 @@ def make_qp_backends(P: Problem, solver: Any, qp_solver: Any,
     return [qp]
 
 
-def twin(backend: Backend) -> Backend:
-    """A fresh backend of the same kind and options (for another problem of the ladder)."""
-    return type(backend)(**backend.options)
+class Rung:
+    """One rung of the relaxation ladder: a problem, its backend chain, its optimality check."""
+
+    __slots__ = ("name", "problem", "backends", "check")
+
+    def __init__(self, name: str, problem: Problem, backends: list[Backend], R: np.ndarray,
+                 tol: float, owner: object) -> None:
+        self.name, self.problem, self.backends = name, problem, backends
+        P = problem
+        L = np.eye(P.nz)
+        L[: P.nv, : P.nv] = R.T  # H_vv = A_v^T A_v = R1^T R1; the slack block is I
+        self.check = ActiveSetCheck(P.H, P.C, P.lb, P.ub, L, tol=tol)
+        for backend in backends:
+            backend.claim(owner)
+            backend.setup(P.qp_data())
+
+
+class Built:
+    """What a controller computes from its configuration (set-up, never per step)."""
+
+    def __init__(self, predictor: Predictor, No: int, Qy: Any, Qu: Any, limits: Limits | None,
+                 solver: Any, qp_solver: Any, solver_options: dict[str, Any],
+                 options: dict[str, Any], owner: object) -> None:
+        self.problem = P = Problem(predictor, No, Qy, Qu, limits)
+        self.qr = QRBackend()
+        self.qr.setup(unconstrained_qp(P.H[: P.nv, : P.nv], np.zeros(P.nv), P.A_v))
+        chain = make_qp_backends(P, solver, qp_solver, solver_options)
+        self.qp: Backend | None = chain[0] if chain else None
+        named = isinstance(solver, str) and solver.strip().lower() == "qr"
+        self.solver_name = "qr" if self.qp is None or named else self.qp.name
+        Q1T = self.qr.Q1
+        P.unconstrained_maps(Q1T)
+        self.R = self.qr.R
+        tol = options["kkt_tol"]
+        # the relaxation ladder (limits.py): the limits as configured, then, when some
+        # output limits are hard, the same limits all soft
+        self.rungs: list[Rung] = []
+        if chain:
+            _check_budget(chain, options["time_limit"])
+            self.rungs.append(Rung("configured", P, chain, self.R, tol, owner))
+            if P.hard_outputs:
+                soft = Problem(predictor, No, Qy, Qu, limits, soften=True)
+                soft.unconstrained_maps(Q1T)
+                self.rungs.append(Rung("softened", soft, [b.fresh() for b in chain], self.R,
+                                       tol, owner))
+        self.gain = None
+        if options["explicit_gain"]:
+            Rinv = scipy.linalg.solve_triangular(self.R, np.eye(P.nv))
+            self.gain = (Rinv @ P.K_c1, Rinv @ P.K_pw, Rinv @ P.K_ph)
+        self.constrained = self.qp is not None and (P.has_constraints or not options["fast_path"])
+
+
+def _check_budget(chain: list[Backend], time_limit: float | None) -> None:
+    """A step budget needs backends that can be stopped (ProxSuite, most qpsolvers paths
+    cannot: they would run past it)."""
+    if time_limit is None:
+        return
+    unbounded = [b.name for b in chain if not b.supports_time_limit]
+    if unbounded:
+        raise ConfigurationError(
+            f"time_limit: the backend(s) {unbounded} cannot be stopped by a time limit, so "
+            f"a step budget of {time_limit:g} s would not hold; choose one that can "
+            "(daqp, osqp, clarabel: see ofmpc.solvers.backend_notes()) or drop time_limit"
+        )
 
 
 def _choose_qp_backend(P: Problem, solver: Any, qp_solver: str | None,
@@ -131,6 +199,17 @@ def checked_options(options: dict[str, Any]) -> dict[str, Any]:
             f"kkt_tol: expected a number with 0 < kkt_tol < 1e-2, found {kkt!r}"
         )
     out["kkt_tol"] = float(kkt)
+    for name in ("data_range", "u_window"):
+        value = out[name]
+        if value is None and name == "u_window":
+            continue
+        if (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real)
+                or not (0.0 < float(value) <= 1e150)):
+            raise InvalidOptionError(
+                f"{name}: expected a positive number <= 1e150"
+                f"{' or None' if name == 'u_window' else ''}, found {value!r}"
+            )
+        out[name] = float(value)
     out["time_limit"] = time_limit_option(out["time_limit"])
     return out
 

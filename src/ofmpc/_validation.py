@@ -58,6 +58,13 @@ def as_float_array(value: Any, name: str) -> np.ndarray:
     """
     if value is None or isinstance(value, (str, bytes, bool, np.bool_)):
         raise DimensionError(f"{name}: expected real numbers, found {type(value).__name__}")
+    if isinstance(value, np.ma.MaskedArray):
+        # a masked entry has no value: its data underneath (often NaN or stale) must
+        # not pass for a measurement; the caller decides what fills it
+        raise DimensionError(
+            f"{name}: expected a plain array, found a masked array; fill it explicitly "
+            "(numpy.ma.filled(x, value)) or give the missing samples to MPC.hold()"
+        )
     try:
         raw = value if isinstance(value, np.ndarray) else np.asarray(value)
     except (TypeError, ValueError, OverflowError) as exc:

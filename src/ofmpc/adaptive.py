@@ -358,11 +358,11 @@ class AdaptiveMPC:
     def _adopt(self, model: ARXModel, response: np.ndarray) -> None:
         new = MPC(model, **self._mpc_args)
         if self.mpc is not None:
-            new.restore(self.mpc.state())
+            new.restore(self.mpc.state(), same_model=False)
             self.rebuilds += 1
             self.model_version += 1
         else:
-            new.restore(self._replayed_state(new))
+            new.restore(self._replayed_state(new), same_model=False)
         self.mpc, self.model, self._response = new, model, response
 
     def _replayed_state(self, mpc: MPC) -> dict[str, Any]:

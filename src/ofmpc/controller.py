@@ -13,57 +13,40 @@ One control step (DESIGN.md, "Data flow of one control step"):
 
 from __future__ import annotations
 
+import hashlib
 import math
 import reprlib
 import time
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import scipy.linalg
 from scipy.linalg.lapack import dtrtrs
 
 from ._runtime import FINITE_MESSAGE, reference, signal
-from ._setup import checked_options, make_qp_backends, time_limit_option
-from ._setup import twin as _twin
+from ._setup import Built, Rung, checked_options, time_limit_option
 from ._validation import all_bounded, as_float_array, bounded_scalar
 from .exceptions import (
     ConfigurationError,
+    InvalidOptionError,
     MeasurementError,
 )
 from .limits import Limits
 from .models import ARXModel
 from .predictor import Form, Predictor
 from .problem import Problem
-from .refine import ActiveSetCheck
 from .solvers import (
     Backend,
     Solution,
     Status,
-    unconstrained_qp,
 )
-from .solvers.qr_ import QRBackend
 from .stepinfo import PATHS, StepInfo
 
 if TYPE_CHECKING:
     from .diagnostics import Review
 
 __all__ = ["MPC", "PATHS", "StepInfo"]
-
-
-class _Rung:
-    """One rung of the relaxation ladder: a problem, its backend chain, its optimality check."""
-
-    __slots__ = ("name", "problem", "backends", "check")
-
-    def __init__(self, name: str, problem: Problem, backends: list[Backend], R: np.ndarray,
-                 tol: float) -> None:
-        self.name, self.problem, self.backends = name, problem, backends
-        P = problem
-        L = np.eye(P.nz)
-        L[: P.nv, : P.nv] = R.T  # H_vv = A_v^T A_v = R1^T R1; the slack block is I
-        self.check = ActiveSetCheck(P.H, P.C, P.lb, P.ub, L, tol=tol)
-        for backend in backends:
-            backend.setup(P.qp_data())
 
 
 class MPC:
@@ -122,40 +105,132 @@ class MPC:
         solver_options: dict[str, Any] | None = None,
         **options: Any,
     ) -> None:
-        self.options = checked_options(options)
+        self._options = checked_options(options)
         self.model = model
         make = getattr(model, "predictor", None)  # a model may bring its own (state space)
         self.predictor = make(N, Nu, form) if callable(make) else Predictor(model, N, Nu, form)
-        self.problem = Problem(self.predictor, No, Qy, Qu, limits)
-        self.limits = limits
-        P = self.problem
-        self.qr = QRBackend()
-        self.qr.setup(unconstrained_qp(P.H[: P.nv, : P.nv], np.zeros(P.nv), P.A_v))
-        chain = make_qp_backends(P, solver, qp_solver, solver_options or {})
-        self.qp: Backend | None = chain[0] if chain else None
-        self.solver_name = self.qp.name if self.qp is not None and solver != "qr" else "qr"
-        Q1T = cast(np.ndarray, self.qr.Q1)
-        P.unconstrained_maps(Q1T)  # set up with A: Q1 exists
-        self._R = self.qr.R
-        tol = self.options["kkt_tol"]
-        # The relaxation ladder (limits.py): the limits as configured, then, when some
-        # output limits are hard, the same limits all soft.
-        self._rungs: list[_Rung] = []
-        if chain:
-            self._rungs.append(_Rung("configured", P, chain, self._R, tol))
-            if P.hard_outputs:
-                soft = Problem(self.predictor, No, Qy, Qu, limits, soften=True)
-                soft.unconstrained_maps(Q1T)
-                self._rungs.append(_Rung("softened", soft, [_twin(b) for b in chain],
-                                         self._R, tol))
-        self._gain = None
-        if self.options["explicit_gain"]:
-            Rinv = scipy.linalg.solve_triangular(self._R, np.eye(P.nv))
-            self._gain = (Rinv @ P.K_c1, Rinv @ P.K_pw, Rinv @ P.K_ph)
-        self._constrained = self.qp is not None and (
-            P.has_constraints or not self.options["fast_path"]
-        )
+        self._config: dict[str, Any] = {
+            "N": N, "Nu": Nu, "No": No, "Qy": Qy, "Qu": Qu, "form": form, "limits": limits,
+            "solver": solver, "qp_solver": qp_solver, "solver_options": solver_options,
+        }
+        self._apply(self._build(limits, self._options, solver, qp_solver))
         self.reset()
+
+    def _build(self, limits: Limits | None, options: dict[str, Any], solver: Any,
+               qp_solver: Any) -> Built:
+        c = self._config
+        return Built(self.predictor, c["No"], c["Qy"], c["Qu"], limits, solver, qp_solver,
+                     c["solver_options"] or {}, options, self)
+
+    def _apply(self, built: Built) -> None:
+        self.problem, self.qr, self.qp = built.problem, built.qr, built.qp
+        self.solver_name, self._R, self._rungs = built.solver_name, built.R, built.rungs
+        self._gain, self._constrained = built.gain, built.constrained
+        self._unbounded = [b.name for r in built.rungs for b in r.backends
+                           if not b.supports_time_limit]
+        # the plausibility window of u_applied: the amplitude range widened by its width
+        # (or by the option u_window); the data range where an input has no limit
+        rng, lim = self._options["data_range"], built.problem.limits
+        lo = np.full(self.nu, -np.inf) if lim is None else lim.u_min
+        hi = np.full(self.nu, np.inf) if lim is None else lim.u_max
+        width = self._options["u_window"]
+        if width is None:
+            width = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(hi - lo, 1.0), rng)
+        self._u_window = (np.where(np.isfinite(lo), lo - width, -rng),
+                          np.where(np.isfinite(hi), hi + width, rng))
+        self._fingerprint = hashlib.sha1(
+            self.predictor.M.tobytes() + self.predictor.G.tobytes()
+            + self.problem.A_v.tobytes()).hexdigest()[:16]
+
+    def _plausible(self, y: np.ndarray, w: Any, ua: np.ndarray | None) -> None:
+        """The data range (option ``data_range``: solvers misjudge feasible QPs built from
+        data near 1e12) and the plausibility window of ``u_applied``; state unchanged."""
+        rng = self._options["data_range"]
+        for name, value in (("y", y), ("w", w)):
+            if float(np.max(np.abs(value))) > rng:
+                raise MeasurementError(
+                    f"{name}: beyond the supported data range |{name}| <= {rng:g} (option "
+                    f"data_range), found {reprlib.repr(value)}; express the signals in "
+                    "units that keep them smaller, or raise data_range"
+                )
+        if ua is not None:
+            lo, hi = self._u_window
+            bad = np.flatnonzero((ua < lo) | (ua > hi))
+            if bad.size:
+                i = int(bad[0])
+                raise MeasurementError(
+                    f"u_applied: input {i} = {ua[i]:g} is outside its plausibility window "
+                    f"[{lo[i]:g}, {hi[i]:g}] (the amplitude range widened by its width; "
+                    "option u_window); the controller's state is unchanged"
+                )
+
+    # -- configuration, read-only; changed only through validated verbs ------------------
+    @property
+    def limits(self) -> Limits | None:
+        """The limits (read-only: :meth:`update_limits` changes them)."""
+        return cast("Limits | None", self._config["limits"])
+
+    @property
+    def options(self) -> Mapping[str, Any]:
+        """The controller's options (a read-only view: :meth:`update_options`)."""
+        return MappingProxyType(self._options)
+
+    def _chain(self) -> Any:
+        """The configured solver chain as fresh backends (names stay names)."""
+        def fresh(item: Any) -> Any:
+            if isinstance(item, Backend):
+                return item.fresh()
+            if isinstance(item, (tuple, list)):
+                return type(item)(fresh(i) for i in item)
+            return item
+        return fresh(self._config["solver"]), fresh(self._config["qp_solver"])
+
+    def update_limits(self, limits: Limits | None) -> None:
+        """Replace the limits; every row, bound and backend that depends on them is
+        rebuilt before the next step (the history and the last plan are kept).
+
+        Raises
+        ------
+        ConfigurationError
+            The new limits do not fit this controller; it is left as it was.
+        """
+        solver, qp_solver = self._chain()
+        built = self._build(limits, self._options, solver, qp_solver)
+        self._config = {**self._config, "limits": limits, "solver": solver,
+                        "qp_solver": qp_solver}
+        self._apply(built)
+
+    def update_options(self, **options: Any) -> None:
+        """Change options (validated as in the constructor) and rebuild what they affect.
+
+        Raises
+        ------
+        InvalidOptionError
+            An unknown name or a bad value; the controller is left as it was.
+        """
+        merged = checked_options({**self._options, **options})
+        solver, qp_solver = self._chain()
+        built = self._build(self.limits, merged, solver, qp_solver)
+        self._options = merged
+        self._config = {**self._config, "solver": solver, "qp_solver": qp_solver}
+        self._apply(built)
+
+    def clone(self, **overrides: Any) -> MPC:
+        """A new controller of this configuration, ``overrides`` (constructor arguments)
+        applied, with fresh backends, at rest (not a copy of the run-time state)."""
+        solver, qp_solver = self._chain()
+        config = {**self._config, "solver": solver, "qp_solver": qp_solver,
+                  **dict(self._options), **overrides}
+        return type(self)(self.model, **config)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Copies and pickles re-create the controller from its configuration, with fresh
+        backends set up from the problem data, and continue from :meth:`state` (the
+        record of the last step, ``last``, is not carried over)."""
+        solver, qp_solver = self._chain()
+        config = {**self._config, "solver": solver, "qp_solver": qp_solver,
+                  **dict(self._options)}
+        return (_remake, (type(self), self.model, config, self.state()))
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -251,6 +326,7 @@ class MPC:
         yk = self._signal(y, ny, "y")
         wk = None if type(w) in (float, int) and bounded_scalar(w) else self._reference(w)
         ua = None if u_applied is None else self._signal(u_applied, nu, "u_applied")
+        self._plausible(yk, w if wk is None else wk, ua)
         # Tentative data d_k = [w; h_k] in the spare buffer, committed only at the end.
         d, dn = self._d, self._d_next
         hn = dn[ny:]
@@ -264,17 +340,23 @@ class MPC:
             wvec, preview = dn[:ny], None
         else:
             wvec = preview = wk
-        limit = self.options["time_limit"] if time_limit is None else time_limit_option(time_limit)
+        limit = self._options["time_limit"]
+        if time_limit is not None:
+            limit = time_limit_option(time_limit)
+            if limit is not None and self._unbounded:
+                raise InvalidOptionError(
+                    f"time_limit: the backend(s) {self._unbounded} cannot be stopped by a "
+                    "time limit, so this step's budget would not hold; the state is unchanged"
+                )
         out = self._solve(dn, hn, wvec, u_prev, limit, t0)
         z, P = out.z, out.problem
+        # the hard limits hold exactly, not to a tolerance (Problem.project)
         if pred.form == "incremental":
-            if out.path != "recovery":  # the hard limits hold exactly, not to a tolerance
-                z[:nu] = P.project(z[:nu], u_prev)
+            z[:nu] = P.project(z[:nu], u_prev)
             du = z[:nu].copy()
             u = u_prev + du
         else:
-            if out.path != "recovery":
-                z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev)
+            z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev)
             u = z[:nu].copy()
             du = u - u_prev
         # Commit.
@@ -351,23 +433,30 @@ class MPC:
                 z = v if P.ns == 0 else np.concatenate([v, np.zeros(P.ns)])
                 return _Outcome(z, _QR_SOLVED, path, "qr", P, "configured", c1, t)
         lo, hi = P.first_move_bounds(u_prev)
-        if np.any(lo > hi):
-            return self._recovery(u_prev, lo, hi)
+        out = lo > hi
+        if out.any():
+            if out.all() or self.form != "incremental":
+                return self._recovery(u_prev, lo, hi)
+            # only those inputs recover; the QP optimises the others around their moves
+            return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out)
         return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0)
 
-    def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0) -> _Outcome:
+    def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out=None) -> _Outcome:
         """Climb the ladder: each rung's backends in turn; the first verified plan wins.
 
         A backend's plan is accepted only when :class:`~ofmpc.refine.ActiveSetCheck`
         refines it on its active set to a point that satisfies the KKT conditions to
         ``kkt_tol``; the refined plan is applied.  ``time_limit`` bounds the whole step:
-        each solve gets what is left of it.
+        each solve gets what is left of it.  ``out``: the inputs that recover this step
+        (:meth:`Problem.recovering`); the step's path is then ``"recovery"``.
         """
         failures: list[str] = []
         status, solve_time, point = Status.ERROR, 0.0, np.zeros(0)
         for rung in self._rungs:
             P = rung.problem
             P.step_vectors(dn, hn, w, u_prev)
+            if out is not None:
+                P.recovering(out, lo, hi)
             for backend in rung.backends:
                 budget = None
                 if time_limit is not None and backend.supports_time_limit:
@@ -392,14 +481,19 @@ class MPC:
                 self._plan = z[: P.nv].copy()
                 if verdict.changes:
                     why += f" (refined: {verdict.changes} active-set corrections)"
+                path = "qp"
+                if out is not None:
+                    path = "recovery"
+                    why = (f"inputs {np.flatnonzero(out).tolist()} recover at the rate limit; "
+                           f"the others optimised: {why}")
                 accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=why,
                                     iterations=sol.iterations, solve_time=sol.solve_time)
-                return _Outcome(z, accepted, "qp", backend.name, P, rung.name, None,
+                return _Outcome(z, accepted, path, backend.name, P, rung.name, None,
                                 solve_time, 0.0, verdict)
         return self._fallback(u_prev, lo, hi, _failed(status, failures, point), solve_time)
 
     @staticmethod
-    def _verify(rung: _Rung, sol: Solution) -> tuple[Any, Status, str]:
+    def _verify(rung: Rung, sol: Solution) -> tuple[Any, Status, str]:
         """``(verdict, status, text)``: the verdict when the solver's point (or, stopped at
         its iteration limit, its last iterate) proves optimal, else None with the status
         to report and why."""
@@ -444,7 +538,7 @@ class MPC:
             if self.form == "positional":
                 v[:] = np.tile(u_prev, self.Nu)
         du0 = v[:nu] if self.form == "incremental" else v[:nu] - u_prev
-        du0 = np.clip(du0, lo, hi)
+        du0 = P.project(du0, u_prev)  # clipped to the hard limits (recovery beyond them)
         v[:nu] = du0 if self.form == "incremental" else u_prev + du0
         self._plan = v  # consecutive fallbacks keep shifting; no warm start from a failure
         z = np.concatenate([v, np.zeros(P.ns)])
@@ -544,13 +638,17 @@ class MPC:
             "k": self.k,
             "form": self.form,
             "shape": (self.predictor.history_size, self.problem.nv),
+            "fingerprint": self._fingerprint,
         }
 
-    def restore(self, state: dict[str, Any]) -> None:
+    def restore(self, state: dict[str, Any], *, same_model: bool = True) -> None:
         """Continue from a :meth:`state` of a controller with the same configuration.
 
         Everything is checked before anything is changed: a rejected state
-        (:class:`ConfigurationError`) leaves the controller as it was.
+        (:class:`ConfigurationError`) leaves the controller as it was.  The state's
+        fingerprint (of the model, horizons and weights) must be this controller's;
+        ``same_model=False`` hands a history over to a controller of an updated model on
+        purpose (what :class:`~ofmpc.AdaptiveMPC` does after a re-identification).
         """
         expected = (self.predictor.history_size, self.problem.nv)
         try:
@@ -559,6 +657,7 @@ class MPC:
             plan = None if plan is None else as_float_array(plan, "state['plan']")
             shape = tuple(state["shape"])
             primed, k, form = state["primed"], state["k"], state["form"]
+            fingerprint = state["fingerprint"]
         except (KeyError, TypeError) as exc:
             raise ConfigurationError(
                 f"state: expected a dict from MPC.state(), found {reprlib.repr(state)}"
@@ -567,6 +666,12 @@ class MPC:
             raise ConfigurationError(
                 f"state: made by a controller of another configuration (form {form!r}, "
                 f"history/plan sizes {shape}); expected form {self.form!r}, sizes {expected}"
+            )
+        if same_model and fingerprint != self._fingerprint:
+            raise ConfigurationError(
+                f"state: made by a controller of another model, horizons or weights "
+                f"(fingerprint {fingerprint!r}, this one {self._fingerprint!r}); a history "
+                "means nothing to another model"
             )
         if plan is not None and plan.shape != (expected[1],):
             raise ConfigurationError(
@@ -613,6 +718,13 @@ class MPC:
 
 
 _QR_SOLVED = Solution(x=np.zeros(0), status=Status.OPTIMAL, raw_status="solved")
+
+
+def _remake(cls: type, model: Any, config: dict[str, Any], state: dict[str, Any]) -> MPC:
+    """Unpickle / copy a controller (:meth:`MPC.__reduce__`)."""
+    mpc: MPC = cls(model, **config)
+    mpc.restore(state)
+    return mpc
 
 
 def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:

@@ -124,6 +124,7 @@ class Problem:
         if lim is None:
             lo_box, hi_box = np.full(nv, -inf), np.full(nv, inf)
             self.hard_rows = np.zeros(0, dtype=int)
+            self.row_channel = np.zeros(0, dtype=int)
             row_T: np.ndarray = np.zeros((0, nv))
             row_O = np.zeros((0, nu))
             row_lo = row_hi = np.zeros(0)
@@ -134,8 +135,10 @@ class Problem:
                 lo_box, hi_box = du_lo, du_hi
                 sel = np.nonzero(np.isfinite(u_lo) | np.isfinite(u_hi))[0]
                 row_T, row_O, row_lo, row_hi = lower[sel], E[sel], u_lo[sel], u_hi[sel]
+                self.row_channel = sel % nu  # the input of each amplitude row
             else:
                 lo_box, hi_box = u_lo, u_hi
+                self.row_channel = np.zeros(0, dtype=int)  # du rows: no per-input recovery
                 sel = np.nonzero(np.isfinite(du_lo) | np.isfinite(du_hi))[0]
                 row_T, row_O, row_lo, row_hi = diff[sel], -first[sel], du_lo[sel], du_hi[sel]
         self.m_hard = row_T.shape[0]
@@ -341,6 +344,21 @@ class Problem:
             np.subtract(self.l0[m:], fy, out=self.l[m:])
             np.subtract(self.u0[m:], fy, out=self.u[m:])
 
+    def recovering(self, out: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Let the inputs ``out`` (beyond their range farther than one move returns) recover
+        while the others are optimised: this step's amplitude rows of each such input are
+        moved to where its recovery move at the rate limit takes it (``du = du_max`` from
+        below, ``du_min`` from above), so the QP keeps every other limit and fixes that
+        input's first move.  Call after :meth:`step_vectors`; incremental form only."""
+        move = np.where(lo > 0, hi, lo)  # as the controller's recovery
+        m = self.m_hard
+        for c in np.flatnonzero(out):
+            rows = np.flatnonzero(self.row_channel[:m] == c)
+            if move[c] < 0:  # above the range: cumulative moves <= the recovery move
+                self.u[rows] = np.maximum(self.u[rows], move[c])
+            else:  # below it: cumulative moves >= the recovery move
+                self.l[rows] = np.minimum(self.l[rows], move[c])
+
     def violation(self, z: np.ndarray, tol: float = 0.0, soft: bool = True) -> float:
         """Largest violation of the current step's limits by ``z`` beyond ``tol`` (relative to
         ``max(1, |bound|)``), 0.0 when all are met, ``inf`` for a non-finite ``z``.
@@ -388,12 +406,16 @@ class Problem:
         A verified plan meets the limits to a tolerance; the applied increment is clipped
         to ``[max(du_min, u_min - u_prev), min(du_max, u_max - u_prev)]``, so ``du`` meets
         its limits exactly and ``u_k = u_{k-1} + du_k`` (eq. (32), kept bit for bit) meets
-        the amplitude limits to the rounding of that one addition.
+        the amplitude limits to the rounding of that one addition.  An input beyond its
+        range farther than one move returns gets its recovery move (toward the range at
+        the rate limit).
         """
         if self.limits is None:
             return du0
         lo, hi = self.first_move_bounds(u_prev)
-        return np.minimum(np.maximum(du0, lo), hi)
+        du = np.minimum(np.maximum(du0, lo), hi)
+        cross = lo > hi  # an input beyond its range: its recovery move at the rate limit
+        return np.where(cross, np.where(lo > 0, hi, lo), du) if cross.any() else du
 
     def cost(self, z: np.ndarray, b: np.ndarray) -> float:
         """MPC cost ``||A_v v - b||^2`` plus the soft-limit penalty (eq. (25))."""

@@ -203,7 +203,7 @@ _COPY = "a deep copy of the controller fails every QP solve"
 
 
 @pytest.mark.parametrize(
-    "solver", [pytest.param(name, marks=_backend(name, _COPY)) for name in ("proxsuite",)]
+    "solver", [pytest.param(name, marks=_fixed(name)) for name in ("proxsuite",)]
 )
 def test_a_deep_copied_proxsuite_controller_still_solves(solver):
     """Found by test_rejected_steps_leave_a_limited_controller_unchanged, whose twin was a
@@ -269,7 +269,8 @@ def test_a_constrained_loop_can_diverge_and_the_hard_limits_still_hold():
                           y_min=[-0.5, -inf], y_max=[0.5, inf])  # fmt: skip
     d_in = np.zeros((80, 3))
     d_in[1:, 0] = 0.25
-    short = ofmpc.MPC(model, N=3, Nu=1, Qu=0.25, limits=limits)
+    # the whole float range: this loop diverges on purpose (u ~ 1e13), past the default 1e9
+    short = ofmpc.MPC(model, N=3, Nu=1, Qu=0.25, limits=limits, data_range=1e150)
     report = inv.assert_limits_respected(short, model, 80, reference=0.0, input_disturbance=d_in,
                                          allow_fallback=True)  # fmt: skip
     assert np.abs(report.trajectory.u).max() > 1e6  # diverged

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .._setup import DEFAULT_OPTIONS
 from ..controller import MPC
 from ..exceptions import BackendNotAvailable, UnknownSolverError
 from ..plants import as_plant
@@ -33,9 +34,7 @@ from . import floor
 from .scenarios import Scenario
 
 #: Settings keys that are options of :class:`~ofmpc.MPC`; every other key is a solver option.
-MPC_OPTIONS = frozenset(
-    {"fast_path", "warm_start", "limit_tol", "time_limit", "explicit_gain", "kkt_tol"}
-)
+MPC_OPTIONS = frozenset(DEFAULT_OPTIONS)  # the controller's own option names
 #: Backends benchmarked by default besides the native ones (rebuild-per-call baselines).
 DEFAULT_QPSOLVERS = ("qpsolvers:daqp", "qpsolvers:osqp")
 

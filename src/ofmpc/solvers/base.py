@@ -31,6 +31,7 @@ from __future__ import annotations
 import enum
 import itertools
 import time
+import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -39,7 +40,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..exceptions import BackendNotSetUp, DimensionError, InvalidOptionError
+from ..exceptions import BackendNotSetUp, ConfigurationError, DimensionError, InvalidOptionError
 from .checks import (  # noqa: F401  (re-exported: the backends' shared checks)
     INFINITE_BOUND,
     checked_data,
@@ -235,6 +236,7 @@ class Backend(ABC):
         self.setup_time: float = float("nan")
         self._token = next(_TOKENS)
         self._step: tuple[Any, ...] = ()
+        self._owner: Any = None  # weak reference to the controller it serves
         self._kkt: tuple[Any, Any] = (None, None)
 
     @property
@@ -249,6 +251,42 @@ class Backend(ABC):
             return (f"{self.name}: no time limit by default (only its iteration limit "
                     "bounds a solve)")
         return ""
+
+    # -- identity: one controller, fresh copies -------------------------------------
+    def _init_spec(self) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        """The constructor arguments that make an equal, not yet set-up backend."""
+        return (), {"verify": self.verify, **self.options}
+
+    def fresh(self) -> Backend:
+        """A new backend of the same kind and options, not set up.
+
+        What a copy or a pickle of a backend is: its solver's workspace is never copied
+        (DAQP, OSQP and Clarabel objects cannot be, and ProxSuite's copy failed every
+        solve); the copy is set up again from the problem data by whoever uses it.
+        """
+        args, kwargs = self._init_spec()
+        return type(self)(*args, **kwargs)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        args, kwargs = self._init_spec()
+        return (_remake, (type(self), args, kwargs))
+
+    def claim(self, owner: object) -> None:
+        """Bind this backend to ``owner`` (a controller); one backend serves one controller.
+
+        Raises
+        ------
+        ConfigurationError
+            Another live controller holds it already (a second set-up would replace the
+            first one's workspace and every step of the first would then fail).
+        """
+        held = None if self._owner is None else self._owner()
+        if held is not None and held is not owner:
+            raise ConfigurationError(
+                f"solver: this {self.name!r} Backend instance already serves another "
+                "controller; give each controller its own (backend.fresh(), or a name)"
+            )
+        self._owner = weakref.ref(owner)
 
     # -- lifecycle -----------------------------------------------------------------
     def setup(self, qp: QPData) -> None:
@@ -398,6 +436,11 @@ class Backend(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.options})"
+
+
+def _remake(cls: type, args: tuple[Any, ...], kwargs: dict[str, Any]) -> Backend:
+    """Unpickle / copy a backend: a fresh instance, not set up (:meth:`Backend.fresh`)."""
+    return cls(*args, **kwargs)  # type: ignore[no-any-return]
 
 
 def _check(arr: np.ndarray, shape: tuple[int, ...], label: str) -> None:

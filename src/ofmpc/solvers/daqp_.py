@@ -153,7 +153,10 @@ class DAQPBackend(Backend):
             return self._failed(Status.ERROR, describe(exc),
                                 time.perf_counter() - t0)
         t = time.perf_counter() - t0
-        status, text = _STATUS.get(int(exitflag), (Status.ERROR, "unknown exit flag"))
+        # a flag outside the documented list (4 was seen on data of 1e100): positive ones
+        # are DAQP's successes, so the point goes to the caller's check as inaccurate
+        status, text = _STATUS.get(int(exitflag), (
+            Status.INACCURATE if exitflag > 0 else Status.ERROR, "undocumented exit flag"))
         if exitflag < 0:
             self._reset = True
         lam = info.get("lam") if exitflag > 0 else None  # -1: no certificate (see above)

@@ -117,6 +117,9 @@ class QPSolversBackend(Backend):
                         **options}
         self._sparse = solver in qpsolvers.sparse_solvers
 
+    def _init_spec(self) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        return (self.solver,), {"verify": self.verify, **self.options}
+
     @property
     def time_bounded(self) -> bool:
         timed = TIME_OPTION.get(self.solver)

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .._setup import DEFAULT_OPTIONS
 from ..exceptions import ConfigurationError
 from .distributions import Dist, parse
 
@@ -57,13 +58,9 @@ TABLES: dict[str, frozenset[str]] = {
             "solver",
             "qp_solver",
             "solver_options",
-            "fast_path",
-            "warm_start",
-            "limit_tol",
-            "time_limit",
-            "explicit_gain",
         }
-    ),
+    )
+    | frozenset(DEFAULT_OPTIONS),  # the controller's options, as MPC accepts them
     "grid": frozenset(),  # checked against the controller's keywords below
     "plant": frozenset({"num", "den", "delay", "gain", "time_constant", "extra_delay"}),
     "scenario": frozenset(
