@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import scipy.linalg
@@ -94,7 +94,7 @@ class Built:
         self.qp: Backend | None = chain[0] if chain else None
         named = isinstance(solver, str) and solver.strip().lower() == "qr"
         self.solver_name = "qr" if self.qp is None or named else self.qp.name
-        Q1T = self.qr.Q1
+        Q1T = cast(np.ndarray, self.qr.Q1)  # set up with A: Q1 exists
         P.unconstrained_maps(Q1T)
         self.R = self.qr.R
         tol = options["kkt_tol"]
