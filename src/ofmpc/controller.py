@@ -468,8 +468,7 @@ class MPC:
                 warm = None
                 if self.options["warm_start"] and backend.supports_warm_start:
                     warm = self._warm(P)
-                sol = backend.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm,
-                                    time_limit=budget)
+                sol = _scaled_solve(backend, P, warm, budget)
                 solve_time += sol.solve_time
                 verdict, status, why = self._verify(rung, sol)
                 if verdict is None:
@@ -725,6 +724,37 @@ def _remake(cls: type, model: Any, config: dict[str, Any], state: dict[str, Any]
     mpc: MPC = cls(model, **config)
     mpc.restore(state)
     return mpc
+
+
+#: Data scale beyond which a QP is handed to its solver in scaled units.
+_SCALE_FROM = 1e4
+
+
+def _scaled_solve(backend: Backend, P: Problem, warm: np.ndarray | None,
+                  budget: float | None) -> Solution:
+    """Solve this step's QP, in scaled units when its data are large.
+
+    With ``z = s zs`` the QP ``min 1/2 z'Hz + g'z, l <= Cz <= u, lb <= z <= ub`` is
+    ``s^2`` times ``min 1/2 zs'H zs + (g/s)'zs`` with the bounds divided by ``s``: the same
+    problem, whose vectors are of order one for ``s`` the size of the data.  ``s`` is a
+    power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
+    QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
+    them.  The point (and a stopped solve's last iterate) comes back in the QP's units."""
+    size = max(float(np.abs(P.g).max(initial=0.0)), _finite_max(P.l), _finite_max(P.u),
+               _finite_max(P.lb), _finite_max(P.ub))
+    if not size > _SCALE_FROM:
+        return backend.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm, time_limit=budget)
+    s = 2.0 ** math.frexp(size)[1]
+    sol = backend.solve(P.g / s, P.l / s, P.u / s, P.lb / s, P.ub / s,
+                        warm_start=None if warm is None else warm / s, time_limit=budget)
+    cand = None if sol.candidate is None else sol.candidate * s
+    return Solution(x=sol.x * s, status=sol.status, raw_status=f"{sol.raw_status} (scaled 1/{s:g})",
+                    iterations=sol.iterations, solve_time=sol.solve_time, candidate=cand)
+
+
+def _finite_max(v: np.ndarray) -> float:
+    a = np.abs(v)
+    return float(a[a < np.inf].max(initial=0.0))
 
 
 def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:
