@@ -30,14 +30,18 @@ import numpy as np
 import pytest
 
 from ofmpc import MPC, ARXModel, Limits
-from ofmpc.exceptions import MeasurementError
+from ofmpc.exceptions import ConfigurationError, MeasurementError
 from ofmpc.solvers import Status
 
 from .test_faults import Injecting, installed
 
 STEPS = int(os.environ.get("OFMPC_SOAK_STEPS", "1000000"))
 FAULT_EVERY = 2500
-FAULTS = ("iteration_limit", "infeasible", "time_limit", "nan_then_hold", "restart")
+FAULTS = ("iteration_limit", "infeasible", "time_limit", "nan_then_hold", "restart", "manual",
+          "attack")
+#: A foreign controller state (another model with the same sizes): restore must refuse it.
+FOREIGN = MPC(ARXModel(a=[-1.7, 0.75], b=[0.008, 0.006], dt=0.1), N=10, Nu=10, Qu=0.3,
+              limits=Limits(du_min=-0.08, du_max=0.08, u_min=-0.2, u_max=1.6, y_max=1.3)).state()
 MODEL = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
 LIMITS = Limits(du_min=-0.08, du_max=0.08, u_min=-0.2, u_max=1.6, y_max=1.3)
 #: The plant: the model with its gain +8 % and its poles moved (stable, mismatched).
@@ -85,7 +89,7 @@ def test_soak():
     worst_violation = worst_drift = worst_restart = worst_du = 0.0
     verified_iterates = budget_fallbacks = 0
     rejected_plans: list[str] = []
-    rejected = holds = 0
+    rejected = holds = recoveries = restart_fallbacks = 0
     pending: tuple[str, np.ndarray, np.ndarray] | None = None
     prev_plan = None
     t0 = time.perf_counter()
@@ -116,11 +120,30 @@ def test_soak():
         elif fault == "restart":
             restarted = new_controller()
             restarted.restore(pickle.loads(pickle.dumps(mpc.state())))
+            for m in (mpc, restarted):  # a failure right away: both fall back on the plan
+                m.qp.inject("iteration_limit")
             u = mpc.step(y, w)
             u_new = restarted.step(y, w)
             worst_restart = max(worst_restart, float(np.max(np.abs(u - u_new))))
             mpc = restarted
             u = u_new
+            restart_fallbacks += mpc.last.path == "fallback"
+        elif fault == "manual":  # the actuator was driven beyond u_max by hand
+            u = mpc.step(y, w, u_applied=u_hi + 0.5)
+            assert mpc.last.path == "recovery" and float(mpc.last.du[0]) == du_lo
+            u0, total, u_before = u_hi + 0.5, Compensated(), u_hi + 0.5
+        elif fault == "attack":  # hostile calls: each refused, the state unchanged
+            state = mpc.state()
+            for bad in (1e12, np.ma.masked_array([y], mask=[True])):
+                with pytest.raises(MeasurementError):
+                    mpc.step(bad, w)
+            with pytest.raises(MeasurementError):
+                mpc.step(y, w, u_applied=-1e100)
+            with pytest.raises(ConfigurationError):
+                mpc.restore(FOREIGN)
+            assert pickle.dumps(mpc.state()) == pickle.dumps(state)
+            rejected += 4
+            u = mpc.step(y, w)
         else:
             u = mpc.step(y, w, time_limit=1e-9 if fault == "time_limit" else None)
         info = mpc.last
@@ -150,7 +173,12 @@ def test_soak():
             pending = None
         # every step: finite, within the hard limits, bookkeeping exact to rounding
         assert math.isfinite(uk) and math.isfinite(y)
-        worst_violation = max(worst_violation, duk - du_hi, du_lo - duk, uk - u_hi, u_lo - uk, 0.0)
+        if info.path == "recovery":  # back toward the range at the rate limit, from above
+            assert duk == du_lo and uk > u_hi - 0.08, (k, uk, duk)
+            recoveries += 1
+        else:
+            worst_violation = max(worst_violation, uk - u_hi, u_lo - uk, 0.0)
+        worst_violation = max(worst_violation, duk - du_hi, du_lo - duk)
         worst_du = max(worst_du, duk - du_hi, du_lo - duk, 0.0)
         total.add(duk)
         drift = abs((uk - u0) - total.value)
@@ -172,10 +200,12 @@ def test_soak():
         "fallbacks": fallbacks,
         "rejected": rejected,
         "holds": holds,
+        "recoveries": recoveries,
         "max_hard_violation": worst_violation,
         "max_du_violation": worst_du,
         "verified_last_iterates": verified_iterates,
         "time_limit_fallbacks": budget_fallbacks,
+        "restart_fallbacks": restart_fallbacks,
         "unplanted_fallbacks": len(rejected_plans),
         "first_unplanted": rejected_plans[:3],
         "max_bookkeeping_drift": worst_drift,
@@ -193,8 +223,10 @@ def test_soak():
     assert paths["qp"] > STEPS // 20 and paths["fast"] > STEPS // 5  # limits really active
     assert sum(n for (_, s), n in injected.items() if s != "optimal") > 0
     assert budget_fallbacks > 0  # the 1 ns budgets are honoured and checked
+    assert recoveries >= faults["manual"] * 6  # 0.5 above u_max: 7 moves of 0.08 back
     # DAQP plans the optimality check refused with no fault planted: honest fallbacks,
     # rare (15 of 438,000 QP steps when measured)
     assert len(rejected_plans) <= 1e-4 * paths["qp"]
-    assert fallbacks + verified_iterates == budget_fallbacks + len(rejected_plans) + sum(
+    assert fallbacks + verified_iterates == budget_fallbacks + len(rejected_plans) + (
+        restart_fallbacks) + sum(
         n for (_, s), n in injected.items() if s != "optimal")

@@ -478,8 +478,10 @@ class MPC:
                     continue
                 z = cast(np.ndarray, verdict.z)
                 self._plan = z[: P.nv].copy()
-                if verdict.changes:
+                if verdict.changes > 0:
                     why += f" (refined: {verdict.changes} active-set corrections)"
+                elif verdict.changes < 0:
+                    why += " (the solver's point verified as it is)"
                 path = "qp"
                 if out is not None:
                     path = "recovery"

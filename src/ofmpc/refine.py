@@ -21,7 +21,11 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
    (NNLS) on the active columns looks for one of the right signs before any row leaves;
 5. when 3-4 fail, the active set is corrected (violated rows enter; when none is, the
    row with the most wrong-signed multiplier leaves) and 2-4 are repeated, at most
-   ``max_changes`` times; a plan that still fails is rejected.
+   ``max_changes`` times;
+6. when no refinement passes (an ill-conditioned active set, whose equality-constrained
+   solve loses digits), the solver's point itself is checked: within ``tol`` of every
+   row, with multipliers of the right signs (NNLS) that make it stationary to ``tol``.
+   A point that passes is accepted as it is; otherwise the plan is rejected.
 
 An accepted plan is then the QP's optimum to rounding, whatever the solver's accuracy.
 """
@@ -54,7 +58,8 @@ class Verdict:
         The largest relative primal violation, wrong-sign multiplier and stationarity
         residual of the last candidate.
     changes
-        Active-set corrections needed (0: the solver's own active set was right).
+        Active-set corrections needed (0: the solver's own active set was right; -1: the
+        refinement failed and the solver's point itself was proved optimal).
     active
         Number of active rows of the accepted plan.
     rows, multipliers
@@ -171,10 +176,37 @@ class ActiveSetCheck:
                 side[enter_lo] = -1
             else:
                 side[A[int(np.argmax(wrong))]] = 0
+        direct = self._verify_point(x, g, lo, hi, slo, shi, gscale)
+        if direct is not None:  # the solver's own point, proved optimal as it is
+            return direct
         return Verdict(None, False,
                        f"no verified optimum after {self.max_changes} active-set corrections "
                        f"(primal {last[0]:.3g}, dual {last[1]:.3g})", *last,
                        self.max_changes, int(np.count_nonzero(side)))
+
+    def _verify_point(self, x: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                      slo: np.ndarray, shi: np.ndarray, gscale: float) -> Verdict | None:
+        """The solver's point itself, when it satisfies the KKT conditions to ``tol``
+        (multipliers of the right signs by NNLS on its active rows).  The last resort for
+        an ill-conditioned active set, whose refinement loses more than the solver had."""
+        r = self.rows @ x
+        primal = max(float(((r - hi) / shi).max(initial=0.0)),
+                     float(((lo - r) / slo).max(initial=0.0)), 0.0)
+        if primal > self.tol:
+            return None
+        at_hi = hi - r <= self.active_tol * shi
+        at_lo = r - lo <= self.active_tol * slo
+        side = np.where(lo == hi, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
+        A = np.nonzero(side)[0]
+        lam = self._signed_multipliers(x, g, A, side[A]) if A.size else np.zeros(0)
+        if lam is None:
+            return None
+        grad = self.H @ x + g + self.rows[A].T @ lam
+        stat = float(np.abs(grad).max(initial=0.0)) / max(
+            gscale, float(np.abs(self.H @ x).max(initial=0.0)))
+        if stat > self.tol:
+            return None
+        return Verdict(x.copy(), True, "", primal, 0.0, stat, -1, A.size, 0.0, A - self.nb, lam)
 
     def _signed_multipliers(self, z: np.ndarray, g: np.ndarray, A: np.ndarray,
                             sA: np.ndarray) -> np.ndarray | None:
