@@ -212,11 +212,13 @@ def test_tiny_feedthrough_is_round_off():
         ({"sys": control.tf([1], [1, 1], None), "dt": 0.1}, ConfigurationError, "timebase"),
         ({"sys": control.tf([1, 0, 0], [1, 1]), "dt": 0.1}, ConfigurationError, "improper"),
         ({"sys": control.tf([1], [1, 1]), "dt": 0.1, "delay": -1}, ConfigurationError, "delay"),
-        ({"sys": control.tf([1], [1, 1]), "dt": 0.1, "delay": 1.5}, ConfigurationError, "delay"),
+        ({"sys": control.tf([1], [1, -0.5], 0.1), "delay": 1.5}, ConfigurationError, "delay"),
+        ({"sys": control.tf([1], [1, 1]), "dt": 0.1, "delay": np.nan}, ConfigurationError,
+         "delay"),
         ({"sys": control.tf([1], [1, 1]), "dt": 0.1, "delay": [1, 2]}, DimensionError, "delay"),
         ({"sys": mimo_tf(), "dt": 0.1, "delay": np.ones((3, 2), int)}, DimensionError, "delay"),
         ({"sys": mimo_tf(), "dt": 0.1, "delay": [0, -1, 0]}, ConfigurationError, "delay"),
-        ({"sys": mimo_tf(), "dt": 0.1, "delay": [0.0, 1.0, 0.0]}, ConfigurationError, "delay"),
+        ({"sys": mimo_tf(), "dt": 0.1, "delay": ["a", "b", "c"]}, ConfigurationError, "delay"),
     ],
 )
 def test_bad_arguments_raise_naming_the_argument(kwargs, error, match):

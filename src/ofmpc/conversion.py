@@ -29,7 +29,7 @@ import scipy.linalg
 
 from .exceptions import ConfigurationError, DimensionError, NonFiniteError
 
-__all__ = ["arx_dc_gain", "arx_from_control", "tf_from_arx"]
+__all__ = ["arx_dc_gain", "arx_from_control", "tf_from_arx", "zoh_fractional"]
 
 # |b_0| below this fraction of the element's coefficient scale counts as zero (round-off).
 _FEEDTHROUGH_RTOL = 1e-12
@@ -37,6 +37,8 @@ _FEEDTHROUGH_RTOL = 1e-12
 _SAME_DEN_RTOL = 1e-9
 # A matrix whose condition number exceeds this is treated as singular.
 _SINGULAR_COND = 1e12
+# A delay within this many samples of an integer is that integer (float round-off).
+_DELAY_SNAP = 1e-12
 
 _LTI = (control.StateSpace, control.TransferFunction)
 
@@ -147,39 +149,100 @@ def _check_arx(A: object, B: object) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def _check_delay(delay: object, ny: int, nu: int) -> np.ndarray:
-    """Input dead times in samples as an ``(ny, nu)`` int array.
+def _check_delay(delay: object, ny: int, nu: int, continuous: bool = False) -> np.ndarray:
+    """Input dead times in samples as an ``(ny, nu)`` float array.
 
-    ``None`` -> no delay; an int -> every element; a length-``nu`` sequence -> per input;
-    an ``(ny, nu)`` array -> per element.
+    ``None`` -> no delay; a number -> every element; a length-``nu`` sequence -> per input;
+    an ``(ny, nu)`` array -> per element.  Non-integer delays (a fractional part of a
+    sample) are accepted for a continuous system only, where the exact sampled model
+    exists (:func:`zoh_fractional`); a value within ``1e-12`` of an integer is that integer
+    (``0.3 / 0.1`` is 3 samples, not 2.9999999999999996).
     """
     if delay is None:
-        return np.zeros((ny, nu), dtype=int)
-    if isinstance(delay, bool):
-        raise ConfigurationError(f"delay must be a non-negative int (samples), got {delay!r}")
-    if isinstance(delay, numbers.Integral):
-        arr = np.full((ny, nu), int(delay))
+        return np.zeros((ny, nu))
+    if isinstance(delay, bool) or isinstance(delay, str):
+        raise ConfigurationError(f"delay must be a non-negative number of samples, got {delay!r}")
+    if isinstance(delay, numbers.Real):
+        arr = np.full((ny, nu), float(delay))
     else:
-        if not isinstance(delay, (Sequence, np.ndarray)) or isinstance(delay, str):
+        if not isinstance(delay, (Sequence, np.ndarray)):
             raise ConfigurationError(
-                "delay must be an int, a sequence of nu ints or an (ny, nu) array of ints, "
-                f"got {type(delay).__name__}"
+                "delay must be a number, a sequence of nu numbers or an (ny, nu) array "
+                f"(samples), got {type(delay).__name__}"
             )
         raw = np.asarray(delay)
-        if raw.dtype.kind not in "iu":
-            raise ConfigurationError(f"delay must hold integers (samples), got dtype {raw.dtype}")
+        if raw.dtype.kind not in "iuf":
+            raise ConfigurationError(f"delay must hold numbers (samples), got dtype {raw.dtype}")
         if raw.shape == (nu,):
-            arr = np.broadcast_to(raw, (ny, nu)).astype(int)
+            arr = np.broadcast_to(raw, (ny, nu)).astype(float)
         elif raw.shape == (ny, nu):
-            arr = raw.astype(int)
+            arr = raw.astype(float)
         else:
             raise DimensionError(
-                f"delay must be an int, have shape (nu,) = ({nu},) or (ny, nu) = ({ny}, {nu}), "
+                f"delay must be a number, have shape (nu,) = ({nu},) or (ny, nu) = ({ny}, {nu}), "
                 f"got shape {raw.shape}"
             )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"delay must be finite (samples), got {arr.tolist()}")
     if np.any(arr < 0):
         raise ConfigurationError(f"delay must be non-negative (samples), got {arr.tolist()}")
+    near = np.round(arr)
+    arr = np.where(np.abs(arr - near) <= _DELAY_SNAP, near, arr)
+    if not continuous and np.any(arr != near):
+        raise ConfigurationError(
+            f"delay must be whole samples for a discrete system, got {arr.tolist()}; a "
+            "fractional dead time needs the continuous system (its exact sampling)"
+        )
     return arr
+
+
+def split_delay(delay: float) -> tuple[int, float]:
+    """``(d, phi)`` with ``delay = d + phi``, ``d`` an integer and ``0 <= phi < 1``."""
+    d = math.floor(delay)
+    return int(d), float(delay - d)
+
+
+def zoh_fractional(
+    A: np.ndarray, B: np.ndarray, dt: float, phi: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact sampling of ``dx/dt = A x(t) + B u(t - (d + phi) dt)`` under a zero-order hold.
+
+    With ``u(t) = u_k`` on ``[k dt, (k+1) dt)`` and the delay ``(d + phi) dt``, the delayed
+    input equals ``u_{k-d-1}`` on the first ``phi dt`` of the period and ``u_{k-d}`` on the
+    rest, so integrating the state equation over one period gives (the modified
+    z-transform of sampled-data texts, e.g. Franklin, Powell and Workman, *Digital Control
+    of Dynamic Systems*)
+
+    .. math::
+
+        x_{k+1} = \\Phi x_k + \\Gamma_0 u_{k-d} + \\Gamma_1 u_{k-d-1}, \\qquad
+        \\Phi = e^{A\\,dt},\\;
+        \\Gamma_0 = \\int_0^{(1-\\phi)dt} e^{As} ds\\, B,\\;
+        \\Gamma_1 = e^{A(1-\\phi)dt} \\int_0^{\\phi\\,dt} e^{As} ds\\, B
+
+    and ``Gamma_0 + Gamma_1`` is the ordinary ZOH ``Gamma``.  Each element of the sampled
+    transfer function thus gains one numerator coefficient: the fractional part of the
+    delay is one extra ``B_i`` (eq. (4)).
+
+    Parameters
+    ----------
+    A, B
+        Continuous state and input matrices.
+    dt
+        Sampling period.
+    phi
+        Fractional part of the delay in samples, ``0 <= phi < 1``.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(Phi, Gamma0, Gamma1)``; ``Gamma1`` is zero for ``phi = 0``.
+    """
+    Phi_a, Gam_a = _zoh(A, B, (1.0 - phi) * dt)
+    if phi == 0.0:
+        return Phi_a, Gam_a, np.zeros_like(Gam_a)
+    Phi_b, Gam_b = _zoh(A, B, phi * dt)
+    return Phi_a @ Phi_b, Gam_a, Phi_a @ Gam_b
 
 
 # --------------------------------------------------------------------------- polynomial helpers
@@ -247,37 +310,72 @@ def _same_poly(p: np.ndarray, q: np.ndarray) -> bool:
     return bool(np.max(np.abs(p - q)) <= _SAME_DEN_RTOL * scale)
 
 
-def _tf_element(sys: control.TransferFunction, i: int, j: int, dt: float, continuous: bool):
-    """Discrete ``(num, den)`` of element ``(i, j)``, normalised; ``b_0`` checked and zeroed."""
+def _tf_element(sys: control.TransferFunction, i: int, j: int, dt: float, continuous: bool,
+                phi: float = 0.0):
+    """Discrete ``(num0, num1, den)`` of element ``(i, j)``, normalised, ``b_0`` checked and
+    zeroed.  ``num1`` is the part delayed by one more sample (fractional delay ``phi``,
+    :func:`zoh_fractional`; zero for ``phi = 0``)."""
     where = f"element (output {i}, input {j})"
     num, den = _normalise(sys.num[i][j], sys.den[i][j], where)
     if continuous:
         if num[0] != 0.0:
             raise _feedthrough_error(where)
         if not np.any(num):
-            return num, den
+            return num, np.zeros_like(num), den
+        if phi > 0.0:
+            ss = control.tf2ss(control.tf(num, den))
+            a, n0, n1 = _sampled_numerators(
+                np.asarray(ss.A), np.asarray(ss.B), np.asarray(ss.C), dt, phi
+            )
+            return n0[0, 0], n1[0, 0], a
         # ZOH sampling acts element by element (it is linear in G), so sampling each SISO
         # element is exact for the MIMO system; control.c2d is SISO-only for TFs without slycot.
         sampled = control.c2d(control.tf(num, den), dt, method="zoh")
         num, den = _normalise(sampled.num[0][0], sampled.den[0][0], where)
         num[0] = 0.0  # exact for ZOH of a strictly proper system; removes round-off
-        return num, den
+        return num, np.zeros_like(num), den
     scale = float(np.max(np.abs(num)))
     if abs(num[0]) > _FEEDTHROUGH_RTOL * scale:
         raise _feedthrough_error(where)
     num[0] = 0.0
-    return num, den
+    return num, np.zeros_like(num), den
 
 
-def _rows_from_tf(sys: control.TransferFunction, dt: float, continuous: bool):
-    """Per output row: common monic denominator ``D_i`` and the scaled numerators (eq. (4))."""
+def _sampled_numerators(A: np.ndarray, B: np.ndarray, C: np.ndarray, dt: float, phi: float):
+    """``(a, num0, num1)``: ``det(zI - Phi)`` and the numerators (``(ny, nu, nx + 1)``, powers
+    of ``z^-1``) of the two input terms of :func:`zoh_fractional`, by Markov parameters
+    (see :func:`_markov_numerators`)."""
+    Phi, G0, G1 = zoh_fractional(A, B, dt, phi)
+    a = np.real(np.poly(Phi)) if Phi.shape[0] else np.ones(1)
+    return a, _markov_numerators(Phi, G0, C, a), _markov_numerators(Phi, G1, C, a)
+
+
+def _markov_numerators(Phi: np.ndarray, Gamma: np.ndarray, C: np.ndarray, a: np.ndarray):
+    """``Bt_k = sum_{j<k} a_j C Phi^{k-j-1} Gamma`` (k = 1..nx), shape ``(ny, nu, nx + 1)``."""
+    nx = Phi.shape[0]
+    H = np.empty((nx, C.shape[0], Gamma.shape[1]))
+    CP = C.copy()
+    for k in range(nx):  # H[k] = C Phi^k Gamma
+        H[k] = CP @ Gamma
+        CP = CP @ Phi
+    num = np.zeros((C.shape[0], Gamma.shape[1], nx + 1))
+    for k in range(1, nx + 1):
+        num[:, :, k] = sum(a[j] * H[k - j - 1] for j in range(k))
+    return num
+
+
+def _rows_from_tf(sys: control.TransferFunction, dt: float, continuous: bool,
+                  phis: np.ndarray | None = None):
+    """Per output row: common monic denominator ``D_i`` and the scaled numerators (eq. (4)),
+    ``(D_i, nums0, nums1)`` with ``nums1`` the parts delayed by one more sample."""
     ny, nu = sys.noutputs, sys.ninputs
+    phis = np.zeros((ny, nu)) if phis is None else phis
     rows = []
     for i in range(ny):
-        elements = [_tf_element(sys, i, j, dt, continuous) for j in range(nu)]
+        elements = [_tf_element(sys, i, j, dt, continuous, float(phis[i, j])) for j in range(nu)]
         distinct: list[np.ndarray] = []
         which: list[int] = []
-        for _, den in elements:
+        for _, _, den in elements:
             for p, known in enumerate(distinct):
                 if _same_poly(den, known):
                     which.append(p)
@@ -288,24 +386,28 @@ def _rows_from_tf(sys: control.TransferFunction, dt: float, continuous: bool):
         row_den = np.ones(1)
         for den in distinct:
             row_den = np.polymul(row_den, den)
-        nums = np.zeros((nu, row_den.size))
-        for j, (num, _) in enumerate(elements):
-            scaled = num
-            for q, den in enumerate(distinct):
-                if q != which[j]:
-                    scaled = np.polymul(scaled, den)
-            nums[j] = _pad(scaled, row_den.size)
-        rows.append((row_den, nums))
+        nums = np.zeros((2, nu, row_den.size))
+        for j, (num0, num1, _) in enumerate(elements):
+            for part, num in enumerate((num0, num1)):
+                scaled = num
+                for q, den in enumerate(distinct):
+                    if q != which[j]:
+                        scaled = np.polymul(scaled, den)
+                nums[part, j] = _pad(scaled, row_den.size)
+        rows.append((row_den, nums[0], nums[1]))
     return rows
 
 
-def _rows_from_ss(sys: control.StateSpace, dt: float, continuous: bool):
+def _rows_from_ss(sys: control.StateSpace, dt: float, continuous: bool,
+                  phis: np.ndarray | None = None):
     """Common denominator ``det(zI - Phi)`` and numerators from Markov parameters.
 
     With ``a(z) = det(zI - Phi) = z^m + a_1 z^{m-1} + ... + a_m`` (``a_0 = 1``) and Markov
     parameters ``H_k = C Phi^{k-1} Gamma``, the transfer matrix is
     ``G(z) = (sum_k Bt_k z^{-k}) / (1 + sum_k a_k z^{-k})`` with
-    ``Bt_k = sum_{j=0}^{k-1} a_j H_{k-j}`` (k = 1..m); exact by Cayley-Hamilton.
+    ``Bt_k = sum_{j=0}^{k-1} a_j H_{k-j}`` (k = 1..m); exact by Cayley-Hamilton.  With
+    fractional delays ``phis`` (per element) each element takes the numerators of its own
+    ``Gamma_0`` and ``Gamma_1`` (:func:`zoh_fractional`); ``Phi`` is the same for all.
     """
     A = np.asarray(sys.A, dtype=float)
     Bm = np.asarray(sys.B, dtype=float)
@@ -316,6 +418,7 @@ def _rows_from_ss(sys: control.StateSpace, dt: float, continuous: bool):
             raise NonFiniteError(f"sys.{label} contains NaN or infinity")
     ny, nu = D.shape
     nx = A.shape[0]
+    phis = np.zeros((ny, nu)) if phis is None else phis
     if continuous and nx:
         Phi, Gamma = _zoh(A, Bm, dt)
     else:
@@ -331,10 +434,13 @@ def _rows_from_ss(sys: control.StateSpace, dt: float, continuous: bool):
     if big.size:
         i, j = big[0]
         raise _feedthrough_error(f"element (output {i}, input {j}) (D[{i}, {j}] = {D[i, j]:g})")
-    num = np.zeros((ny, nu, nx + 1))
-    for k in range(1, nx + 1):
-        num[:, :, k] = sum(a[j] * H[k - j - 1] for j in range(k))
-    return [(a, num[i]) for i in range(ny)]
+    num0 = _markov_numerators(Phi, Gamma, C, a)
+    num1 = np.zeros_like(num0)
+    for phi in np.unique(phis[phis > 0]):
+        _, n0, n1 = _sampled_numerators(A, Bm, C, dt, float(phi))
+        mask = phis == phi
+        num0[mask], num1[mask] = n0[mask], n1[mask]
+    return [(a, num0[i], num1[i]) for i in range(ny)]
 
 
 # --------------------------------------------------------------------------- public functions
@@ -373,10 +479,14 @@ def arx_from_control(
         Sampling period in seconds. Required for a continuous ``sys`` and for a discrete
         ``sys`` with ``sys.dt is True``; otherwise ``None`` or equal to ``sys.dt``.
     delay
-        Input dead time in samples: an int (all inputs), a sequence of ``nu`` ints (per input)
-        or an ``(ny, nu)`` int array (per element). A delay of ``d`` multiplies the element by
-        :math:`z^{-d}`: its first ``d`` coefficients :math:`b_1 .. b_d` become zero and ``n``
-        grows so that every coefficient fits (``A`` is padded with zero matrices).
+        Input dead time in samples: a number (all inputs), a sequence of ``nu`` numbers (per
+        input) or an ``(ny, nu)`` array (per element). A whole delay of ``d`` multiplies the
+        element by :math:`z^{-d}`: its first ``d`` coefficients :math:`b_1 .. b_d` become zero
+        and ``n`` grows so that every coefficient fits (``A`` is padded with zero matrices).
+        A continuous ``sys`` also takes a fractional delay ``d + phi`` (``0 < phi < 1``,
+        e.g. ``8.1``): the exact ZOH sampling of :func:`zoh_fractional`, one more ``B_i``
+        coefficient (the element becomes
+        :math:`z^{-d} (N_0(z^{-1}) + z^{-1} N_1(z^{-1})) / D(z^{-1})`).
 
     Returns
     -------
@@ -392,7 +502,8 @@ def arx_from_control(
     ConfigurationError
         ``sys`` is not a python-control system, is improper, has direct feedthrough, has an
         unspecified timebase; ``dt`` is missing, not positive or does not match ``sys.dt``;
-        ``delay`` is negative or not integer (``DimensionError`` for a wrong shape).
+        ``delay`` is negative, not finite, or fractional for a discrete ``sys``
+        (``DimensionError`` for a wrong shape).
     NonFiniteError
         ``sys`` has NaN or infinite coefficients.
 
@@ -406,20 +517,26 @@ def arx_from_control(
     _check_system(sys)
     dt_out, continuous = _resolve_dt(sys, dt)
     ny, nu = sys.noutputs, sys.ninputs
-    delays = _check_delay(delay, ny, nu)
+    delays = _check_delay(delay, ny, nu, continuous)
+    whole = np.floor(delays).astype(int)
+    phis = delays - whole  # fractional parts, 0 <= phi < 1
     if isinstance(sys, control.StateSpace):
-        rows = _rows_from_ss(sys, dt_out, continuous)
+        rows = _rows_from_ss(sys, dt_out, continuous, phis)
     else:
-        rows = _rows_from_tf(sys, dt_out, continuous)
-    n = max(1, max(den.size - 1 + int(delays[i].max()) for i, (den, _) in enumerate(rows)))
+        rows = _rows_from_tf(sys, dt_out, continuous, phis)
+    extra = (phis > 0).astype(int)  # a fractional delay adds one coefficient
+    n = max(1, max(den.size - 1 + int((whole[i] + extra[i]).max())
+                   for i, (den, _, _) in enumerate(rows)))
     A = np.zeros((n, ny, ny))
     B = np.zeros((n, ny, nu))
-    for i, (den, nums) in enumerate(rows):
+    for i, (den, nums0, nums1) in enumerate(rows):
         m = den.size - 1
         A[:m, i, i] = den[1:]
         for j in range(nu):
-            d = int(delays[i, j])
-            B[d : d + m, i, j] = nums[j, 1:]
+            d = int(whole[i, j])
+            B[d : d + m, i, j] = nums0[j, 1:]
+            if extra[i, j]:
+                B[d + 1 : d + 1 + m, i, j] += nums1[j, 1:]
     return A, B, dt_out
 
 
@@ -478,8 +595,8 @@ def tf_from_arx(A: np.ndarray, B: np.ndarray, dt: float) -> control.TransferFunc
         F, G, H = _arx_observer_form(A, B)
         ss = control.ss(F, G, H, np.zeros((ny, nu)), dt)
         rows = _rows_from_ss(ss, dt, continuous=False)
-        dens = [den for den, _ in rows]
-        nums = [[row_nums[j] for j in range(nu)] for _, row_nums in rows]
+        dens = [den for den, _, _ in rows]
+        nums = [[row_nums[j] for j in range(nu)] for _, row_nums, _ in rows]
     den_lists = [[dens[i] for _ in range(nu)] for i in range(ny)]
     return control.tf(nums, den_lists, dt)
 

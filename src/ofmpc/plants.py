@@ -20,7 +20,15 @@ from typing import Protocol, runtime_checkable
 import control
 import numpy as np
 
-from .conversion import _check_arx, _check_dt, _check_system, _resolve_dt, _zoh, arx_dc_gain
+from .conversion import (
+    _check_arx,
+    _check_delay,
+    _check_dt,
+    _check_system,
+    _resolve_dt,
+    arx_dc_gain,
+    zoh_fractional,
+)
 from .exceptions import ConfigurationError, DimensionError, NonFiniteError
 
 __all__ = ["ARXPlant", "ControlPlant", "Plant", "as_plant"]
@@ -75,48 +83,82 @@ def _tf_realisation(sys: control.TransferFunction) -> tuple[np.ndarray, ...]:
     """State-space matrices of a (MIMO) transfer function, one SISO realisation per element.
 
     Exact, not minimal: python-control converts MIMO transfer functions only with slycot,
-    so the SISO realisations (scipy) are stacked block-diagonally, element ``(i, j)``
-    reading input ``j`` and writing output ``i``.
+    so the SISO realisations (scipy) are stacked block-diagonally.  Each nonzero element
+    ``(i, j)`` is one *channel*: a column of ``B`` (and of ``D``) that reads input ``j``
+    and writes output ``i``, so that each element can carry its own dead time.
+
+    Returns ``(A, B, C, D, channels)`` with ``B`` of shape ``(nx, nc)``, ``D`` of shape
+    ``(ny, nc)`` and ``channels`` the ``(nc, 2)`` int array of ``(output, input)`` pairs.
     """
     ny, nu = sys.noutputs, sys.ninputs
     blocks = []
-    D = np.zeros((ny, nu))
     for i in range(ny):
         for j in range(nu):
             if not np.any(sys.num[i][j]):
                 continue  # a zero element adds nothing (and scipy warns on it)
             element = control.tf(sys.num[i][j], sys.den[i][j], sys.dt)
             ss = control.tf2ss(element)
-            D[i, j] = float(ss.D[0, 0])
-            if ss.nstates:
-                blocks.append((i, j, np.asarray(ss.A), np.asarray(ss.B), np.asarray(ss.C)))
+            blocks.append((i, j, np.asarray(ss.A), np.asarray(ss.B), np.asarray(ss.C),
+                           float(ss.D[0, 0])))
     nx = sum(blk[2].shape[0] for blk in blocks)
+    nc = len(blocks)
     A = np.zeros((nx, nx))
-    B = np.zeros((nx, nu))
+    B = np.zeros((nx, nc))
     C = np.zeros((ny, nx))
+    D = np.zeros((ny, nc))
     start = 0
-    for i, j, a, b, c in blocks:
+    for c, (i, _, a, b, cc, d) in enumerate(blocks):
         stop = start + a.shape[0]
         A[start:stop, start:stop] = a
-        B[start:stop, j] = b[:, 0]
-        C[i, start:stop] = c[0]
+        if a.shape[0]:
+            B[start:stop, c] = b[:, 0]
+            C[i, start:stop] = cc[0]
+        D[i, c] = d
         start = stop
-    return A, B, C, D
+    channels = np.array([(i, j) for i, j, *_ in blocks], dtype=int).reshape(nc, 2)
+    return A, B, C, D, channels
+
+
+def _channel_delays(delay: object, sys: control.LTI, channels: np.ndarray | None,
+                    continuous: bool) -> np.ndarray:
+    """Dead time in samples of each channel (an input of a state-space system, an element
+    of a transfer function); the forms of ``delay`` are those of ``arx_from_control``."""
+    ny, nu = sys.noutputs, sys.ninputs
+    per = _check_delay(delay, ny, nu, continuous)  # (ny, nu)
+    if channels is not None:
+        return per[channels[:, 0], channels[:, 1]]
+    if np.any(per != per[0]):
+        raise ConfigurationError(
+            f"delay: a StateSpace plant takes one dead time per input (a number or shape "
+            f"({nu},)), found a per-element array {per.tolist()}; give a TransferFunction"
+        )
+    return per[0]
 
 
 class ControlPlant:
-    """A python-control system as a sampled plant.
+    """A python-control system as a sampled plant, optionally with input dead times.
 
     A continuous system is discretised once, exactly, with a zero-order hold (matrix
-    exponential of the augmented matrix), so :meth:`advance` is two matrix-vector products:
+    exponential of the augmented matrix), so :meth:`advance` is a few matrix-vector
+    products.  Without dead time
 
     .. math::
 
         x_{k+1} = \\Phi x_k + \\Gamma u_k, \\qquad y_k = C x_k + D u_{k-1}
 
-    The measurement uses the input held at measurement time, :math:`u_{k-1}` (the input of
-    the previous :meth:`advance`, or ``u0`` after :meth:`reset`): ``output()`` is read before
-    the new input is computed. A strictly proper plant (``D = 0``) is unaffected.
+    With a dead time of ``d + phi`` samples on a channel (``d`` whole, ``0 <= phi < 1``),
+    the delayed held input is ``u_{k-d-1}`` for the first ``phi dt`` of the period and
+    ``u_{k-d}`` for the rest, and the state moves exactly as (``zoh_fractional``)
+
+    .. math::
+
+        x_{k+1} = \\Phi x_k + \\Gamma_0 u_{k-d} + \\Gamma_1 u_{k-d-1},
+        \\qquad y_k = C x_k + D u_{k-d-1}
+
+    so the samples are those of the continuous plant with the delay, whatever ``phi``.
+    The measurement uses the input held at measurement time (``u_{k-1}`` without delay):
+    ``output()`` is read before the new input is computed. A strictly proper plant
+    (``D = 0``) is unaffected.
 
     Parameters
     ----------
@@ -126,6 +168,10 @@ class ControlPlant:
     dt
         Sampling period in seconds. Required for a continuous ``sys``; for a discrete ``sys``
         ``None`` (use ``sys.dt``) or equal to ``sys.dt``.
+    delay
+        Input dead time in samples (``dead time / dt``): a number, one per input (shape
+        ``(nu,)``) or, for a ``TransferFunction``, one per element (shape ``(ny, nu)``).
+        Fractional values need a continuous ``sys``.  Default: none.
 
     Attributes
     ----------
@@ -134,31 +180,56 @@ class ControlPlant:
     dt : float
         Sampling period.
     Phi, Gamma, C, D : numpy.ndarray
-        The discrete state-space matrices used by the simulation.
+        The discrete state-space matrices used by the simulation (without dead time: the
+        ``Gamma`` and ``D`` seen by the inputs; with dead time ``Gamma = Gamma_0 +
+        Gamma_1`` summed over the channels of each input).
+    delay : numpy.ndarray
+        Dead time in samples per channel (per input for a ``StateSpace``, per nonzero
+        element for a ``TransferFunction``).
     """
 
-    def __init__(self, sys: control.StateSpace | control.TransferFunction, dt: float | None = None):
+    def __init__(self, sys: control.StateSpace | control.TransferFunction,
+                 dt: float | None = None, delay: object = None):
         _check_system(sys)
         self.dt, continuous = _resolve_dt(sys, dt)
+        self.ny, self.nu = sys.noutputs, sys.ninputs
+        channels: np.ndarray | None
         if isinstance(sys, control.StateSpace):
             A, B, C, D = (np.array(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+            channels = None
+            inputs = np.arange(self.nu)
         else:
-            A, B, C, D = _tf_realisation(sys)
+            A, B, C, D, channels = _tf_realisation(sys)
+            inputs = channels[:, 1]
         for label, mat in (("A", A), ("B", B), ("C", C), ("D", D)):
             if not np.all(np.isfinite(mat)):
                 raise NonFiniteError(f"sys.{label} contains NaN or infinity")
-        self.ny, self.nu = D.shape
-        if continuous and A.shape[0]:
-            A, B = _zoh(A, B, self.dt)
-        self.Phi, self.Gamma, self.C, self.D = A, B, C, D
+        self.delay = _channel_delays(delay, sys, channels, continuous)
+        whole = np.floor(self.delay).astype(int)
+        phis = self.delay - whole
         nx = A.shape[0]
-        I_Phi = np.eye(nx) - A
+        Phi, G0, G1 = A, B.copy(), np.zeros_like(B)
+        if continuous and nx:
+            for phi in np.unique(phis):
+                cols = phis == phi
+                Phi, G0[:, cols], G1[:, cols] = zoh_fractional(A, B[:, cols], self.dt, phi)
+        to_inputs = np.zeros((inputs.size, self.nu))  # channel c reads input inputs[c]
+        to_inputs[np.arange(inputs.size), inputs] = 1.0
+        self.Phi, self.C = Phi, C
+        self.Gamma, self.D = (G0 + G1) @ to_inputs, D @ to_inputs
+        self._G0, self._G1, self._Dc = G0, G1, D
+        self._inputs, self._d0 = inputs, whole
+        self._d1 = whole + (phis > 0)  # register row of u_{k-d-1}-type terms (0: u_k)
+        self._Dd = whole + 1  # row of the input the feedthrough sees, u_{k-d-1}
+        depth = int(max(self._Dd.max(initial=0), self._d1.max(initial=0))) + 1
+        I_Phi = np.eye(nx) - Phi
         # Equilibrium map x_ss = (I - Phi)^{-1} Gamma u0, when it exists.
         self._x_ss = (
-            np.linalg.solve(I_Phi, B) if nx and np.linalg.cond(I_Phi) < _SINGULAR_COND else None
+            np.linalg.solve(I_Phi, self.Gamma)
+            if nx and np.linalg.cond(I_Phi) < _SINGULAR_COND else None
         )
         self._x = np.zeros(nx)
-        self._u = np.zeros(self.nu)
+        self._ubuf = np.zeros((depth, self.nu))  # row r: u_{k-r} once u_k is applied
 
     @property
     def nx(self) -> int:
@@ -177,26 +248,33 @@ class ControlPlant:
         ----------
         u0
             Shape ``(nu,)``; zeros if ``None``. The state becomes
-            :math:`(I - \\Phi)^{-1} \\Gamma u_0`, the equilibrium (meant for stable plants).
+            :math:`(I - \\Phi)^{-1} \\Gamma u_0`, the equilibrium (meant for stable plants),
+            and every past input (the dead-time registers) ``u0``.
             When :math:`I - \\Phi` is singular (a pole at :math:`z = 1`, e.g. an integrator) no
             equilibrium exists for a nonzero ``u0`` and the state is set to zero.
         """
         u0 = np.zeros(self.nu) if u0 is None else _check_input(u0, self.nu, "u0")
-        self._u = u0.copy()
+        self._ubuf[:] = u0
         if self._x_ss is None:
             self._x = np.zeros(self.nx)
         else:
             self._x = self._x_ss @ u0
 
     def output(self) -> np.ndarray:
-        """Measurement :math:`y_k = C x_k + D u_{k-1}`, shape ``(ny,)``."""
-        return self.C @ self._x + self.D @ self._u
+        """Measurement :math:`y_k = C x_k + D u_{k-d-1}`, shape ``(ny,)``."""
+        # before advance shifts u_k in, row r - 1 holds u_{k-r}
+        held = self._ubuf[self._Dd - 1, self._inputs]
+        return self.C @ self._x + self._Dc @ held
 
     def advance(self, u: np.ndarray) -> None:
-        """Hold ``u`` (shape ``(nu,)``) over one period: :math:`x_{k+1} = \\Phi x_k + \\Gamma u`."""
+        """Hold ``u`` (shape ``(nu,)``) over one period: :math:`x_{k+1} = \\Phi x_k +
+        \\Gamma_0 u_{k-d} + \\Gamma_1 u_{k-d-1}` per channel."""
         u = _check_input(u, self.nu, "u")
-        self._x = self.Phi @ self._x + self.Gamma @ u
-        self._u = u
+        buf = self._ubuf
+        buf[1:] = buf[:-1].copy()
+        buf[0] = u
+        ch = self._inputs
+        self._x = self.Phi @ self._x + self._G0 @ buf[self._d0, ch] + self._G1 @ buf[self._d1, ch]
 
 
 class ARXPlant:
