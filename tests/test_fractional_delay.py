@@ -12,11 +12,13 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
+from hypothesis import given, settings
 
 import ofmpc
 from ofmpc.conversion import arx_from_control, zoh_fractional
 from ofmpc.exceptions import ConfigurationError, DimensionError
 from ofmpc.plants import ControlPlant
+from ofmpc.testing import strategies as ost
 
 DT = 0.1
 M = 20  # fine steps per sample
@@ -216,3 +218,15 @@ def test_per_element_delays_of_a_state_space_plant_are_rejected():
     sys = control.ss([[-1.0]], [[1.0, 1.0]], [[1.0], [2.0]], np.zeros((2, 2)))
     with pytest.raises(ConfigurationError, match="one dead time per input"):
         ControlPlant(sys, dt=DT, delay=np.array([[0.5, 1.0], [1.5, 1.0]]))
+
+
+@settings(max_examples=25, deadline=None)
+@given(sys=ost.continuous_systems(), delay=ost.fractional_delays(4.0, per_sample=M))
+def test_drawn_systems_and_delays_match_the_fine_step_simulation(sys, delay):
+    u = excitation(60, 1, seed=11)
+    ref = fine_siso(sys, u[:, 0], delay, DT)
+    scale = max(1.0, float(np.abs(ref).max()))
+    model = ofmpc.ARXModel.from_control(sys, dt=DT, delay=delay)
+    np.testing.assert_allclose(model.simulate(u)[:, 0], ref, rtol=0, atol=TOL * scale)
+    plant = ControlPlant(sys, dt=DT, delay=delay)
+    np.testing.assert_allclose(plant_response(plant, u)[:, 0], ref, rtol=0, atol=TOL * scale)

@@ -44,6 +44,15 @@ class ARXModel:
     time_unit
         Unit of ``dt`` and of time in figures (``"s"`` by default; ``"min"``, ``"ms"``,
         ...).  The library never converts it: signals of time are evaluated in it.
+    T
+        Noise filter (the observer or *T polynomial* of GPC) ``[1, t_1, ..., t_m]``, the
+        coefficients of :math:`T(z^{-1}) = 1 + t_1 z^{-1} + \\dots + t_m z^{-m}`, stable
+        (every root of :math:`z^m + t_1 z^{m-1} + \\dots + t_m` inside the unit circle).
+        It is the modeller's estimate of the colour of the output noise, the ``C``
+        polynomial of the CARIMA model :math:`A \\Delta y = B \\Delta u + T e`, so it
+        lives with the model; :class:`~ofmpc.Predictor` (and thus :class:`~ofmpc.MPC`)
+        reads it and predicts from filtered past outputs and inputs (see "Noise filter"
+        in :mod:`ofmpc.predictor`).  Default ``[1]``: no filter, the paper's predictor.
 
     Examples
     --------
@@ -72,6 +81,7 @@ class ARXModel:
         input_names: Sequence[str] | None = None,
         output_names: Sequence[str] | None = None,
         time_unit: str = "s",
+        T: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         siso = a is not None or b is not None
         mimo = A is not None or B is not None
@@ -114,6 +124,7 @@ class ARXModel:
                 f"{time_unit!r}"
             )
         self.time_unit = time_unit
+        self.T = noise_filter(T)
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -126,15 +137,19 @@ class ARXModel:
         input_names: Sequence[str] | None = None,
         output_names: Sequence[str] | None = None,
         time_unit: str = "s",
+        T: Sequence[float] | np.ndarray | None = None,
     ) -> ARXModel:
         """Convert a python-control ``TransferFunction`` or ``StateSpace``.
 
         A continuous system is discretised by zero-order hold at ``dt``; a discrete one
         is taken as it is.  MIMO transfer functions get a common denominator per output
-        row.  ``delay`` adds input dead time in samples (an int, one per input, or one
-        per element) as leading zero ``B`` coefficients.  ``input_names``,
-        ``output_names`` and ``time_unit`` are as in :class:`ARXModel`; names default
-        to the system's own signal names when python-control has non-default ones.
+        row.  ``delay`` adds input dead time in samples (a number, one per input, or one
+        per element): whole samples as leading zero ``B`` coefficients; for a continuous
+        system also a fractional part (``delay=8.1``), sampled exactly (the modified
+        z-transform, :func:`~ofmpc.conversion.zoh_fractional`): one more ``B``
+        coefficient.  ``input_names``, ``output_names``, ``time_unit`` and ``T`` are as
+        in :class:`ARXModel`; names default to the system's own signal names when
+        python-control has non-default ones.
         """
         from .conversion import arx_from_control
 
@@ -150,7 +165,17 @@ class ARXModel:
             input_names=input_names,
             output_names=output_names,
             time_unit=time_unit,
+            T=T,
         )
+
+    def with_noise_filter(self, T: Sequence[float] | np.ndarray | None) -> ARXModel:
+        """The same model with the noise filter ``T`` (``None`` or ``[1]``: none).
+
+        ``MPC(model.with_noise_filter([1, -0.8]), ...)`` is the incremental controller with
+        the T-filtered predictor (:class:`~ofmpc.Predictor`).
+        """
+        return ARXModel(A=np.array(self.A), B=np.array(self.B), dt=self.dt, **self.metadata(),
+                        T=T)
 
     def with_delay(self, delay: int | Sequence[int]) -> ARXModel:
         """The same model with ``delay`` extra samples of input dead time (per input or all)."""
@@ -160,7 +185,8 @@ class ARXModel:
         B = np.zeros((self.n + int(d.max()), self.ny, self.nu))
         for j, dj in enumerate(d):
             B[dj : dj + self.n, :, j] = self.B[:, :, j]
-        return ARXModel(A=np.array(self.A), B=B, dt=self.dt, **self.metadata())
+        return ARXModel(A=np.array(self.A), B=B, dt=self.dt, **self.metadata(),
+                        T=self.T)
 
     def metadata(self) -> dict[str, Any]:
         """``input_names``, ``output_names`` and ``time_unit`` as keyword arguments.
@@ -267,9 +293,41 @@ class ARXModel:
         return ys[n:]
 
     def __repr__(self) -> str:
+        tail = f", T={self.T.tolist()}" if self.T.size > 1 else ""
         if self.ny == self.nu == 1:
-            return f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}, dt={self.dt})"
-        return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}, dt={self.dt})"
+            return f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}, dt={self.dt}{tail})"
+        return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}, dt={self.dt}{tail})"
+
+
+def noise_filter(T: Any) -> np.ndarray:
+    """The validated noise filter ``[1, t_1, ..., t_m]`` (read-only; ``[1.]`` for ``None``).
+
+    Raises
+    ------
+    ConfigurationError
+        ``T`` is not a finite 1-D vector, does not start with 1, or is not stable (a root
+        of :math:`z^m + t_1 z^{m-1} + \\dots + t_m` on or outside the unit circle: the
+        filter :math:`1/T` of the past data would diverge).
+    """
+    if T is None:
+        out = np.ones(1)
+    else:
+        out = finite(_coefficients(T, "T"), "T").copy()
+        if out[0] != 1.0:
+            raise ConfigurationError(
+                f"T: expected a noise filter starting with 1 ([1, t_1, ..., t_m], monic), "
+                f"found {out.tolist()}; divide it by its first coefficient"
+            )
+        out = np.trim_zeros(out, "b")
+        if out.size > 1:
+            rho = float(np.max(np.abs(np.roots(out))))
+            if rho >= 1.0:
+                raise ConfigurationError(
+                    f"T: expected a stable filter (roots of z^m + t_1 z^(m-1) + ... inside the "
+                    f"unit circle), found {out.tolist()} with a root of modulus {rho:.6g}"
+                )
+    out.setflags(write=False)
+    return out
 
 
 def channel_names(

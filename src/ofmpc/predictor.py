@@ -24,6 +24,35 @@ History layout (most recent first)::
     h_k = [y_k, y_{k-1}, ..., y_{k-n}, u_{k-1}, u_{k-2}, ..., u_{k-n}]
 
 of length ``(n + 1) ny + n nu``.  Nothing here is recomputed per control step.
+
+Noise filter
+------------
+A model with a noise filter ``T = [1, t_1, ..., t_m]`` (:class:`~ofmpc.ARXModel`'s ``T``,
+the observer polynomial of GPC; Clarke, Mohtadi and Tuffs, *Automatica* 23(2), 1987)
+takes the output noise as :math:`T(z^{-1}) e_k` instead of the white :math:`e_k` of
+eq. (2), i.e. the CARIMA model :math:`A \\Delta y_k = B \\Delta u_k + T e_k`.  The
+filtered signals :math:`y^f = y / T`, :math:`u^f = u / T` then follow eq. (4) with white
+noise, so eq. (10)-(17) apply to them unchanged: with ``y^f_k`` as the anchor (eq. (15)),
+
+.. math::
+
+    \\hat{y}^f_{k+j} = y^f_k + \\sum_{l=1}^{j} \\Delta\\hat{y}^f_{k+l}, \\qquad
+    \\hat{y}_{k+j} = \\sum_{i=0}^{m} t_i \\hat{y}^f_{k+j-i} \\quad (t_0 = 1)
+
+with the measured filtered values where ``k + j - i <= k``.  The forced part is that of
+the model (``T`` cancels against ``1/T``), so ``G`` is unchanged and only ``M`` changes:
+the free response now comes from the filtered past, where the raw measurement's noise is
+smoothed by :math:`1/T`.  At rest ``y^f = y / T(1)`` and ``f = y_k``, so the controller
+keeps its integral action (offset-free).  The history then carries the filter's states
+after the raw part (which keeps its layout above)::
+
+    h_k = [y_k, ..., y_{k-n}, u_{k-1}, ..., u_{k-n},
+           y^f_{k-1}, ..., y^f_{k-p}, u^f_{k-2}, ..., u^f_{k-q-1}]
+
+with ``p = max(n, m)``, ``q = max(n - 1, m)``; ``y^f_k`` and ``u^f_{k-1}`` are linear in
+it (``y^f_k = y_k - sum_i t_i y^f_{k-i}``), so ``M`` folds them in and an input applied
+other than commanded (``u_applied``) enters the filter exactly.  ``T = [1]`` is the
+predictor above, bit for bit.
 """
 
 from __future__ import annotations
@@ -73,7 +102,17 @@ class Predictor:
         self.form: Form = form
         n, ny, nu = model.n, model.ny, model.nu
         self.n, self.ny, self.nu = n, ny, nu
-        self.history_size = (n + 1) * ny + n * nu
+        self.T = np.asarray(getattr(model, "T", np.ones(1)), dtype=float)
+        m = self.T.size - 1
+        if m and form != "incremental":
+            raise ConfigurationError(
+                f"T: the noise filter {self.T.tolist()} is defined for the incremental form "
+                "(it filters the increments' anchor); expected form='incremental' or T=[1]"
+            )
+        self.raw_size = (n + 1) * ny + n * nu
+        self._p = max(n, m) if m else 0  # filtered past outputs y^f_{k-1} .. y^f_{k-p}
+        self._q = max(n - 1, m) if m else 0  # filtered past inputs u^f_{k-2} .. u^f_{k-q-1}
+        self.history_size = self.raw_size + self._p * ny + self._q * nu
         self._o = (n + 1) * ny  # where the inputs start in the history
         self.nv = self.Nu * nu
         eye_h = np.eye(self.history_size)
@@ -84,7 +123,8 @@ class Predictor:
         u0 = np.zeros((n, nu, p))
         v_basis = np.eye(p).reshape(self.Nu, nu, p)
         with np.errstate(over="ignore", invalid="ignore"):  # checked just below
-            self.M = self._propagate(y_hist, u_hist, zero_v)
+            self.M = self._filtered_free_response() if m else self._propagate(
+                y_hist, u_hist, zero_v)
             self.G = self._propagate(y0, u0, v_basis)
         # NaN fails the comparison; beyond MAX_ABS the Hessian G^T G would overflow
         if not (np.abs(self.M).max() <= MAX_ABS and np.abs(self.G).max() <= MAX_ABS):
@@ -102,12 +142,17 @@ class Predictor:
         n, ny, nu = self.n, self.ny, self.nu
         tail = h.shape[1:]
         y_hist = h[: (n + 1) * ny].reshape((n + 1, ny) + tail)
-        u_hist = h[(n + 1) * ny :].reshape((n, nu) + tail)
+        u_hist = h[(n + 1) * ny : self.raw_size].reshape((n, nu) + tail)
         return y_hist, u_hist
 
     def steady_history(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """A history at rest: every past output equal to ``y``, every past input to ``u``."""
-        return np.concatenate([np.tile(y, self.n + 1), np.tile(u, self.n)])
+        """A history at rest: every past output equal to ``y``, every past input to ``u``
+        (and, with a noise filter, the filtered ones equal to ``y / T(1)``, ``u / T(1)``)."""
+        raw = [np.tile(y, self.n + 1), np.tile(u, self.n)]
+        if not self._p:
+            return np.concatenate(raw)
+        g = 1.0 / self.T.sum()
+        return np.concatenate(raw + [np.tile(g * y, self._p), np.tile(g * u, self._q)])
 
     @property
     def input_slice(self) -> slice:
@@ -122,6 +167,9 @@ class Predictor:
         bumpless start from wherever the plant is.  ``h`` itself is not modified.
         """
         ny, o = self.ny, self._o
+        if self._p:
+            self._measure_filtered(h, out, y, primed)
+            return
         if primed:
             out[ny:o] = h[: o - ny]
             out[:ny] = y
@@ -132,8 +180,35 @@ class Predictor:
     def push_input(self, h: np.ndarray, u: np.ndarray) -> None:
         """Shift the applied ``u_k`` into the input part of ``h`` (in place)."""
         o, nu = self._o, self.nu
+        if self._p:  # u^f_{k-1} from the u_{k-1} now final, then the raw inputs
+            start = self.raw_size + self._p * self.ny
+            uf = h[start:].reshape(self._q, nu)
+            new = h[o : o + nu] - self.T[1:] @ uf[: self.T.size - 1]
+            uf[1:] = uf[:-1].copy()
+            uf[0] = new
+            h[o + nu : self.raw_size] = h[o : self.raw_size - nu].copy()
+            h[o : o + nu] = u
+            return
         h[o + nu :] = h[o:-nu]  # overlapping slices: numpy buffers the copy
         h[o : o + nu] = u
+
+    def _measure_filtered(self, h: np.ndarray, out: np.ndarray, y: np.ndarray,
+                          primed: bool) -> None:
+        """:meth:`measure` with a noise filter: ``y^f_{k-1} = y_{k-1} - sum_i t_i
+        y^f_{k-1-i}`` enters the filtered outputs, ``y_k`` the raw ones."""
+        ny, o, raw = self.ny, self._o, self.raw_size
+        out[o:] = h[o:]
+        yf = out[raw : raw + self._p * ny].reshape(self._p, ny)
+        if primed:
+            old = h[raw : raw + self._p * ny].reshape(self._p, ny)
+            new = h[:ny] - self.T[1:] @ old[: self.T.size - 1]
+            yf[1:] = old[:-1]
+            yf[0] = new
+            out[ny:o] = h[: o - ny]
+            out[:ny] = y
+        else:
+            out[:o] = np.tile(y, self.n + 1)
+            yf[:] = y / self.T.sum()
 
     # -- the paper's maps ---------------------------------------------------------------
     @property
@@ -154,6 +229,11 @@ class Predictor:
     def _increment_maps(self) -> tuple[np.ndarray, np.ndarray]:
         if self.form != "incremental":
             raise ConfigurationError("Sx/Su: defined for the incremental form only")
+        if self._p:
+            raise ConfigurationError(
+                "Sx/Su: with a noise filter T the free response is eq. (19) on the filtered "
+                "data (see the module docstring); use M"
+            )
         n, ny, nu = self.n, self.ny, self.nu
         px, pu = n * ny, (n - 1) * nu
         # dx_k basis, oldest first (paper order), and du~_{k-1} basis, oldest first.
@@ -197,6 +277,37 @@ class Predictor:
             y = y + acc
             out[j - 1] = y
         return out.reshape(N * self.ny, p)
+
+    def _filtered_free_response(self) -> np.ndarray:
+        """``M`` with a noise filter (module docstring): eq. (11)-(17) on the filtered
+        past, future ``u`` held at ``u_{k-1}`` (``du = 0``), then multiplied by ``T``."""
+        n, N, ny, nu = self.n, self.N, self.ny, self.nu
+        t, m = self.T, self.T.size - 1
+        H = self.history_size
+        basis = np.eye(H)
+        y_hist, u_hist = self.split_history(basis)
+        raw = self.raw_size
+        yf_past = basis[raw : raw + self._p * ny].reshape(self._p, ny, H)
+        uf_past = basis[raw + self._p * ny :].reshape(self._q, nu, H)
+        yf = {-i: yf_past[i - 1] for i in range(1, self._p + 1)}  # time offset -> y^f
+        uf = {-i: uf_past[i - 2] for i in range(2, self._q + 2)}
+        yf[0] = y_hist[0] - sum(t[i] * yf[-i] for i in range(1, m + 1))
+        uf[-1] = u_hist[0] - sum(t[i] * uf[-1 - i] for i in range(1, m + 1))
+        for j in range(N):  # free response: u_{k+j} = u_{k-1}, filtered by 1/T
+            uf[j] = u_hist[0] - sum(t[i] * uf[j - i] for i in range(1, m + 1))
+        du = {j: uf[j] - uf[j - 1] for j in range(1 - n, N)}
+        dy = {j: yf[j] - yf[j - 1] for j in range(1 - n, 1)}
+        A, B = self.model.A, self.model.B
+        for j in range(1, N + 1):  # eq. (11), (15)-(17) in the filtered domain
+            acc = np.zeros((ny, H))
+            for i in range(1, n + 1):
+                acc += B[i - 1] @ du[j - i] - A[i - 1] @ dy[j - i]
+            dy[j] = acc
+            yf[j] = yf[j - 1] + acc
+        out = np.empty((N, ny, H))
+        for j in range(1, N + 1):
+            out[j - 1] = sum(t[i] * yf[j - i] for i in range(m + 1))
+        return out.reshape(N * ny, H)
 
     def _propagate_positional(self, y_hist, u_hist, v) -> np.ndarray:
         """Eq. (4) run forward: y_{k+j} = sum_i B_i u_{k+j-i} - A_i y_{k+j-i}."""

@@ -34,12 +34,15 @@ __all__ = [
     "Tuning",
     "Weights",
     "arx_models",
+    "continuous_systems",
     "dead_time",
     "disturbances",
+    "fractional_delays",
     "horizons",
     "input_sequences",
     "limit_sets",
     "mismatched_plants",
+    "noise_filters",
     "references",
     "scenarios",
     "settling_horizon",
@@ -102,6 +105,7 @@ def arx_models(
     max_delay: int = 0,
     gain_range: tuple[float, float] = (0.5, 2.0),
     dt: float = 0.1,
+    noise_filter: bool = False,
 ) -> ARXModel:
     """Stable ARX models (eq. (4)), SISO or MIMO with ``nu >= ny``.
 
@@ -111,7 +115,8 @@ def arx_models(
     The steady-state gain is ``U diag(s) V`` with orthogonal ``U, V`` and singular values
     ``s`` in ``gain_range`` (full rank, condition <= ratio of the range); the ``B_i``
     spread it over the lags with a random shape.  ``max_delay > 0`` adds up to
-    that many samples of dead time per input.
+    that many samples of dead time per input; ``noise_filter`` gives the model a noise
+    filter ``T`` drawn by :func:`noise_filters` (shrinking to none).
     """
     ny = draw(st.integers(1, max_ny)) if ny is None else ny
     nu = draw(st.integers(ny, ny + max_extra_inputs)) if nu is None else nu
@@ -122,11 +127,10 @@ def arx_models(
     D = np.zeros((n, ny, ny))
     for c in range(ny):
         D[:, c, c] = np.real(np.poly(draw(_poles(n, radius))))[1:]
-    T = np.eye(ny)
+    S = np.eye(ny)
     if ny > 1:
-        T = T + draw(_array((ny, ny), -0.3 / ny, 0.3 / ny)) * (1 - np.eye(ny))
-    Tinv = np.linalg.inv(T)
-    A = np.einsum("ij,njk,kl->nil", T, D, Tinv)
+        S = S + draw(_array((ny, ny), -0.3 / ny, 0.3 / ny)) * (1 - np.eye(ny))
+    A = np.einsum("ij,njk,kl->nil", S, D, np.linalg.inv(S))
     s = draw(_array((ny,), *gain_range))
     U, V = draw(_orthogonal(ny)), draw(_orthogonal(nu))
     K = U @ np.diag(s) @ V[:ny]
@@ -134,11 +138,50 @@ def arx_models(
     R = draw(_array((n, ny, nu), -1.0, 1.0))
     scale = np.linalg.norm(B_sum) / math.sqrt(ny * nu)
     B = B_sum / n + scale * (R - R.mean(axis=0))
-    model = ARXModel(A=A, B=B, dt=dt)
+    model = ARXModel(A=A, B=B, dt=dt, T=draw(noise_filters()) if noise_filter else None)
     if max_delay:
         delays = draw(st.lists(st.integers(0, max_delay), min_size=nu, max_size=nu))
         model = model.with_delay(delays)
     return model
+
+
+@st.composite
+def noise_filters(draw: Any, *, max_order: int = 2, max_radius: float = 0.9) -> np.ndarray:
+    """Noise filters ``T = [1, t_1, ..., t_m]`` (:class:`~ofmpc.ARXModel`'s ``T``) with real
+    or complex roots of modulus ``<= max_radius``; shrinks to ``[1]`` (no filter)."""
+    m = draw(st.integers(0, max_order))
+    return np.real(np.poly(draw(_poles(m, max_radius)))) if m else np.ones(1)
+
+
+def fractional_delays(
+    max_samples: float = 3.0, per_sample: int = 20
+) -> st.SearchStrategy[float]:
+    """Dead times in samples, whole or not, on a grid of ``1 / per_sample`` of a sample (so
+    that a fine-step simulation at ``dt / per_sample`` can check them exactly)."""
+    top = int(round(max_samples * per_sample))
+    return st.integers(0, top).map(lambda i: i / per_sample)
+
+
+@st.composite
+def continuous_systems(draw: Any, *, max_order: int = 3, max_rate: float = 5.0) -> Any:
+    """Stable, strictly proper continuous SISO ``control.TransferFunction``s with real or
+    complex poles of real part in ``[-max_rate, -0.2]`` and a random numerator of lower
+    degree (python-control is imported only here)."""
+    import control
+
+    n = draw(st.integers(1, max_order))
+    poles: list[complex] = []
+    while len(poles) < n:
+        re = -draw(_floats(0.2, max_rate))
+        if n - len(poles) >= 2 and draw(st.booleans()):
+            im = draw(_floats(0.1, 3.0))
+            poles += [complex(re, im), complex(re, -im)]
+        else:
+            poles.append(complex(re, 0.0))
+    den = np.real(np.poly(poles))
+    num = draw(_array((draw(st.integers(1, n)),), -2.0, 2.0))
+    assume(abs(num[-1]) > 0.05)  # a nonzero steady-state gain
+    return control.tf(num, den)
 
 
 def input_sequences(nu: int, length: int, max_abs: float = 1.0) -> st.SearchStrategy[np.ndarray]:
@@ -386,13 +429,15 @@ def scenarios(
     max_radius: float = 0.9,
     constant_signals: bool = False,
     settle: float | None = None,
+    noise_filter: bool = False,
 ) -> Scenario:
     """Closed-loop set-ups: model, stabilising tuning, a (mismatched) plant, reference and
     disturbances, and limits of the given ``kinds`` that allow every steady state the
     run passes through (and the start).  ``settle`` is passed to :func:`tunings`.
     ``constant_signals`` draws constants instead of
-    piecewise-constant signals."""
-    model = draw(arx_models(ny=ny, nu=nu, max_order=max_order, max_delay=max_delay))
+    piecewise-constant signals; ``noise_filter`` gives the model a noise filter ``T``."""
+    model = draw(arx_models(ny=ny, nu=nu, max_order=max_order, max_delay=max_delay,
+                            noise_filter=noise_filter))
     tuning = draw(tunings(model, form=form, max_radius=max_radius, settle=settle))
     plant = draw(mismatched_plants(tuning.mpc(model), max_radius=max_radius)) if mismatch else model
     sig_steps = None if constant_signals else steps
