@@ -8,6 +8,9 @@ and the model; nothing is simulated.
 * ``hessian_conditioning`` -- ``cond(H)`` of ``H = A_v^T A_v`` (eq. (29)-(30));
 * ``closed_loop_stability`` -- the spectral radius of the loop of the *unconstrained*
   law (its first move, eq. (31)-(32)) with the model as the plant;
+* ``loop_margins`` -- gain and phase margins and the sensitivity peak of the loop of the
+  unconstrained law with the model, broken at the plant input
+  (:func:`ofmpc.linear_law.loop_margins`);
 * ``steady_state_gain`` -- the rank of the model's steady-state gain against ``ny``;
 * ``horizon_vs_dead_time``, ``insensitivity_vs_dead_time``, ``control_horizon_vs_dead_time``
   -- ``N``, ``No`` and ``Nu`` against the input dead times (leading zero ``B_i``);
@@ -236,6 +239,28 @@ def _closed_loop(c: _Context) -> Outcome:
         tau = -1.0 / np.log(rho)
         return "warning", f"{text}: stable but slow (time constant ~{tau:.0f} samples)", rho
     return "info", f"{text} (< 1: stable)", rho
+
+
+def _margins(c: _Context) -> Outcome:
+    """Reported as information, with the classic guidelines (``M_s <= 2``, i.e. 6 dB;
+    GM >= 2, 6 dB; PM >= 30 deg) named when the loop falls short of them: they are rules
+    of thumb, not faults, and the closed-loop stability has its own check."""
+    from .exceptions import ConfigurationError
+    from .linear_law import loop_margins
+
+    try:
+        m = loop_margins(c.mpc, points=1000)
+    except ConfigurationError as exc:
+        return "info", f"not computed: {exc}", None
+    ms, gm, pm = m["sensitivity_peak"], m["gain_margin"], m["phase_margin"]
+    gm_db = 20.0 * np.log10(gm) if np.isfinite(gm) else np.inf
+    kind = "disk bounds for all inputs at once" if m["bounds"] else "at the plant input"
+    text = (f"sensitivity peak Ms = {ms:.4g}, gain margin {gm:.4g} ({gm_db:.3g} dB), phase "
+            f"margin {pm:.4g} deg ({kind}; loop of the unconstrained law with the model)")
+    if ms > 2.0 or (not m["bounds"] and (gm < 2.0 or pm < 30.0)):
+        text += ("; below the usual guidelines Ms <= 2, GM >= 2 (6 dB), PM >= 30 deg: little "
+                 "robustness to model error (raise Qu, lengthen N, or a noise filter T)")
+    return "info", text, ms
 
 
 def _steady_state_gain(c: _Context) -> Outcome:
@@ -495,6 +520,7 @@ def _time_budget(c: _Context) -> Outcome:
 _CHECKS = (
     ("hessian_conditioning", _conditioning),
     ("closed_loop_stability", _closed_loop),
+    ("loop_margins", _margins),
     ("steady_state_gain", _steady_state_gain),
     ("horizon_vs_dead_time", _horizon),
     ("insensitivity_vs_dead_time", _insensitivity),

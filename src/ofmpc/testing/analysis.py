@@ -65,13 +65,15 @@ def closed_loop_matrix(mpc: Any, plant: ARXModel) -> np.ndarray:
     """
     if not isinstance(plant, ARXModel):
         raise TypeError(f"plant: expected an ofmpc.ARXModel, found {type(plant).__name__}")
-    F_h, _ = linear_law(mpc)
     pred = mpc.predictor
     n, ny, nu = pred.n, pred.ny, pred.nu
     if (plant.ny, plant.nu) != (ny, nu):
         raise ValueError(
             f"plant: expected {ny} outputs and {nu} inputs, found {plant.ny}, {plant.nu}"
         )
+    if pred.history_size != (n + 1) * ny + n * nu:  # a history with filter states (T)
+        return _closed_loop_with_law(mpc, plant)
+    F_h, _ = linear_law(mpc)
     n_p = plant.n
     Ly, Lu = max(n + 1, n_p), max(n, n_p - 1)
     size = Ly * ny + Lu * nu
@@ -87,6 +89,32 @@ def closed_loop_matrix(mpc: Any, plant: ARXModel) -> np.ndarray:
         return np.concatenate([y_next, Y[:-1].ravel(), u, U[:-1].ravel()])
 
     return np.column_stack([advance(e) for e in np.eye(size)])
+
+
+def _closed_loop_with_law(mpc: Any, plant: ARXModel) -> np.ndarray:
+    """:func:`closed_loop_matrix` for any history layout, from the exported LTI law
+    (:func:`ofmpc.linear_law.law_matrices`): state ``[y_k.., u_{k-1}.., c_k]`` with ``c_k``
+    the controller's committed history (its filter states included)."""
+    from ..linear_law import law_matrices
+
+    if getattr(mpc, "limits", None) is not None:
+        mpc = rebuild(mpc, limits=None, solver="qr")
+    Ac, Bc, Cc, Dc = law_matrices(mpc)
+    ny, nu, n_p = mpc.ny, mpc.nu, plant.n
+    Ly, Lu, H = max(n_p, 1), max(n_p - 1, 0), Ac.shape[0]
+    By, Dy = Bc[:, ny:], Dc[:, ny:]
+    Ap, Bp = plant.A, plant.B
+
+    def advance(X: np.ndarray) -> np.ndarray:
+        Y = X[: Ly * ny].reshape(Ly, ny)
+        U = X[Ly * ny : Ly * ny + Lu * nu].reshape(Lu, nu)
+        c = X[Ly * ny + Lu * nu :]
+        u = Cc @ c + Dy @ Y[0]
+        past_u = np.vstack([u[None], U])  # u_k, u_{k-1}, ...
+        y_next = sum(Bp[i] @ past_u[i] - Ap[i] @ Y[i] for i in range(n_p))
+        return np.concatenate([y_next, Y[:-1].ravel(), past_u[:Lu].ravel(), Ac @ c + By @ Y[0]])
+
+    return np.column_stack([advance(e) for e in np.eye(Ly * ny + Lu * nu + H)])
 
 
 def closed_loop_poles(mpc: Any, plant: ARXModel) -> np.ndarray:
