@@ -1,4 +1,4 @@
-"""The unconstrained law as an LTI controller (issue 12, item 5): ``ofmpc.linear_law``.
+"""The unconstrained law as an LTI controller (issue 12, item 5): ``ofmpc.lti.linear_law``.
 
 References: the controller's own ``step`` (same (w, y) sequence, move by move),
 ``control.feedback`` of the exported law with the model (and with a mismatched plant)
@@ -16,7 +16,7 @@ import ofmpc
 from ofmpc import ARXModel, StateSpaceModel
 from ofmpc.conversion import _arx_observer_form
 from ofmpc.exceptions import ConfigurationError
-from ofmpc.linear_law import law_matrices, linear_law, loop_margins, model_system
+from ofmpc.lti import law_matrices, linear_law, loop_margins, model_system
 from ofmpc.testing import analysis
 
 PAPER = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)

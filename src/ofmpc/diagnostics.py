@@ -10,7 +10,7 @@ and the model; nothing is simulated.
   law (its first move, eq. (31)-(32)) with the model as the plant;
 * ``loop_margins`` -- gain and phase margins and the sensitivity peak of the loop of the
   unconstrained law with the model, broken at the plant input
-  (:func:`ofmpc.linear_law.loop_margins`);
+  (:func:`ofmpc.lti.loop_margins`);
 * ``steady_state_gain`` -- the rank of the model's steady-state gain against ``ny``;
 * ``horizon_vs_dead_time``, ``insensitivity_vs_dead_time``, ``control_horizon_vs_dead_time``
   -- ``N``, ``No`` and ``Nu`` against the input dead times (leading zero ``B_i``);
@@ -246,7 +246,7 @@ def _margins(c: _Context) -> Outcome:
     GM >= 2, 6 dB; PM >= 30 deg) named when the loop falls short of them: they are rules
     of thumb, not faults, and the closed-loop stability has its own check."""
     from .exceptions import ConfigurationError
-    from .linear_law import loop_margins
+    from .lti import loop_margins
 
     try:
         m = loop_margins(c.mpc, points=1000)

@@ -93,9 +93,9 @@ def closed_loop_matrix(mpc: Any, plant: ARXModel) -> np.ndarray:
 
 def _closed_loop_with_law(mpc: Any, plant: ARXModel) -> np.ndarray:
     """:func:`closed_loop_matrix` for any history layout, from the exported LTI law
-    (:func:`ofmpc.linear_law.law_matrices`): state ``[y_k.., u_{k-1}.., c_k]`` with ``c_k``
+    (:func:`ofmpc.lti.law_matrices`): state ``[y_k.., u_{k-1}.., c_k]`` with ``c_k``
     the controller's committed history (its filter states included)."""
-    from ..linear_law import law_matrices
+    from ..lti import law_matrices
 
     if getattr(mpc, "limits", None) is not None:
         mpc = rebuild(mpc, limits=None, solver="qr")
