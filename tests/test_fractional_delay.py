@@ -15,7 +15,7 @@ import scipy.linalg
 from hypothesis import given, settings
 
 import ofmpc
-from ofmpc.conversion import arx_from_control, zoh_fractional
+from ofmpc.conversion import zoh_fractional
 from ofmpc.exceptions import ConfigurationError, DimensionError
 from ofmpc.plants import ControlPlant
 from ofmpc.testing import strategies as ost

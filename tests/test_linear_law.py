@@ -175,8 +175,8 @@ def test_review_reports_the_margins():
     review = ofmpc.MPC(PAPER, N=10, Qu=0.1).review()
     f = review["loop_margins"]
     assert f.severity == "info" and "gain margin" in f.message and "phase margin" in f.message
-    assert f.value == pytest.approx(loop_margins(ofmpc.MPC(PAPER, N=10, Qu=0.1))["sensitivity_peak"],
-                                    rel=1e-3)
+    peak = loop_margins(ofmpc.MPC(PAPER, N=10, Qu=0.1))["sensitivity_peak"]
+    assert f.value == pytest.approx(peak, rel=1e-3)
     weak = ofmpc.MPC(PAPER, N=3, Nu=3, Qu=0.001).review()["loop_margins"]
     assert "below the usual guidelines" in weak.message
 
