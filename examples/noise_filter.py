@@ -33,9 +33,8 @@ for T in (None, [1, -0.8], [1, -1.6, 0.64]):
     model = ofmpc.ARXModel.from_control(servo, dt=0.01, T=T)
     mpc = ofmpc.MPC(model, N=30, Nu=10, Qy=1.0, Qu=0.05)
     traj = ofmpc.simulate(mpc, servo, 600, reference=1.0, noise=0.005, seed=1)
-    settled = traj.t >= 1.0
-    print(f"{str(T or [1]):>16}  {traj.du[settled].std():17.3f}  {abs(traj.du[settled]).max():19.2f}"
-          f"  {traj.iae()[0]:.4f}")
+    du = traj.du[traj.t >= 1.0]  # after the set-point move
+    print(f"{str(T or [1]):>16}  {du.std():17.3f}  {abs(du).max():19.2f}  {traj.iae()[0]:.4f}")
     fig = plot_trajectory(traj, title=f"DC servo, 0.005 rad noise, T = {T or [1]}")
     fig.savefig(args.out / f"servo_T{len(T or [1]) - 1}.png", dpi=110)
 
