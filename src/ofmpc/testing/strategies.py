@@ -181,6 +181,7 @@ def continuous_systems(draw: Any, *, max_order: int = 3, max_rate: float = 5.0) 
     den = np.real(np.poly(poles))
     num = draw(_array((draw(st.integers(1, n)),), -2.0, 2.0))
     assume(abs(num[-1]) > 0.05)  # a nonzero steady-state gain
+    assume(abs(num[0]) > 0.05)  # no near-zero leading coefficient (ill-posed degree)
     return control.tf(num, den)
 
 
