@@ -8,7 +8,6 @@ import pickle
 import numpy as np
 import pytest
 
-import ofmpc
 from ofmpc import MPC, ARXModel, Limits, Status
 from ofmpc.exceptions import ConfigurationError, InvalidOptionError, MeasurementError
 from ofmpc.solvers import available_backends, get_backend

@@ -187,3 +187,18 @@ def test_law_of_a_measured_state_controller_is_refused():
     with pytest.raises(ConfigurationError, match="measured states"):
         law_matrices(mpc)
     assert "not computed" in mpc.review()["loop_margins"].message
+
+
+def test_the_controller_verbs_for_the_filter_and_the_law():
+    import ofmpc as _o
+
+    model = _o.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+    a = _o.MPC(model, N=10, T=[1, -0.8])
+    b = _o.MPC(model.with_noise_filter([1, -0.8]), N=10)
+    for k in range(30):
+        y = 0.01 * k
+        assert np.array_equal(a.step(y, 1.0), b.step(y, 1.0))
+    law = _o.MPC(model, N=10).linear_law()
+    assert law.dt == 0.1 and law.ninputs == 2 and law.noutputs == 1
+    with pytest.raises(_o.exceptions.ConfigurationError, match="^T: the noise filter needs"):
+        _o.MPC(object(), N=10, T=[1, -0.8])  # type: ignore[arg-type]

@@ -83,6 +83,9 @@ class MPC:
         Try the unconstrained plan first (default True); warm-start QP backends that
         support it; relative tolerance of the hard-limit verification; per-step solver
         time budget in seconds (``None`` = none).
+    T
+        Noise filter of the incremental predictor (the observer polynomial of GPC, e.g.
+        ``[1, -0.8]``): the same as ``model.with_noise_filter(T)``; ``None``: none.
     explicit_gain
         Replace the per-step back substitution ``R1 z = c1`` by the precomputed explicit
         gain ``R1^{-1}`` (one matrix-vector product; the same plan to rounding).  Default
@@ -103,9 +106,17 @@ class MPC:
         solver: str | Backend = "qr",
         qp_solver: str | None = None,
         solver_options: dict[str, Any] | None = None,
+        T: Any = None,
         **options: Any,
     ) -> None:
         self._options = checked_options(options)
+        if T is not None:  # the noise filter is the model's (its noise polynomial)
+            with_filter = getattr(model, "with_noise_filter", None)
+            if with_filter is None:
+                raise ConfigurationError(
+                    f"T: the noise filter needs an ofmpc.ARXModel, found {type(model).__name__}"
+                )
+            model = with_filter(T)
         self.model = model
         make = getattr(model, "predictor", None)  # a model may bring its own (state space)
         self.predictor = make(N, Nu, form) if callable(make) else Predictor(model, N, Nu, form)
@@ -697,6 +708,13 @@ class MPC:
         self._plan = plan
         self.k = int(k)
         self.last = None
+
+    def linear_law(self) -> Any:
+        """The unconstrained law as a discrete ``control.StateSpace`` from ``[w; y]`` to
+        ``u`` (exact to this controller's moves without limits; :func:`ofmpc.lti.linear_law`)."""
+        from .lti import linear_law
+
+        return linear_law(self)
 
     def review(self, w: Any = None) -> Review:
         """Check the configuration before it runs (as MATLAB's ``review``).
