@@ -294,6 +294,7 @@ class MPC:
         self._d_next = self._d.copy()
         self._primed = y is not None
         self._plan: np.ndarray | None = None  # last plan v (no slacks): warm start, fallback
+        self._reserve = 0.0  # seconds kept from a step budget for the work after a solve
         self.k = 0
         self.last: StepInfo | None = None
 
@@ -471,7 +472,9 @@ class MPC:
             for backend in rung.backends:
                 budget = None
                 if time_limit is not None and backend.supports_time_limit:
-                    budget = time_limit - (time.perf_counter() - t0)
+                    # what is left, less a reserve for the check after the solve (a running
+                    # mean of its cost, doubled), so that the whole step holds the budget
+                    budget = time_limit - (time.perf_counter() - t0) - self._reserve
                     if budget <= 0.0:
                         failures.append(f"{backend.name}: the step's time budget was spent")
                         return self._fallback(u_prev, lo, hi, _failed(
@@ -481,7 +484,9 @@ class MPC:
                     warm = self._warm(P)
                 sol = _scaled_solve(backend, P, warm, budget)
                 solve_time += sol.solve_time
+                t_check = time.perf_counter()
                 verdict, status, why = self._verify(rung, sol)
+                self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
                 if verdict is None:
                     failures.append(f"{backend.name}: {why}")
                     if P is self.problem:  # the rejected point, for last.violation
