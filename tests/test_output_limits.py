@@ -18,11 +18,11 @@ SERVO = ofmpc.ARXModel.from_control(control.tf([10], [0.1, 1, 0]), dt=0.01)
 #: the plant: gain 10 % higher, time constant 20 % longer than the model
 SERVO_PLANT = control.tf([11], [0.12, 1, 0])
 #: measured max y (set point 1, soft y_max 1.02): 1.0721 for DAQP, Clarabel and ProxSuite
-#: (the same plans: each is refined to the exact optimum); OSQP stops at its iteration
-#: limit on some steps and falls back: 1.126.  Without y_max (rate and amplitude limits
-#: only) the loop overshoots to 1.140; with one slack over the horizon and all rows it was
-#: a +-1.4 limit cycle.
-OVERSHOOT = {"osqp": 1.13}
+#: (the same plans: each is refined to the exact optimum); OSQP 1.0719 (it stops at its
+#: iteration limit on 9 steps: their last iterates are rejected, the fallback moves).
+#: Without y_max (rate and amplitude limits only) the loop overshoots to 1.140; with one
+#: slack over the horizon and all rows it was a +-1.4 limit cycle.
+OVERSHOOT: dict[str, float] = {}
 
 
 def servo(solver: str, **limits) -> MPC:

@@ -8,15 +8,16 @@ the second term is what the objective tolerance implies for a strictly convex QP
 (``J(x) - J(x*) >= mu ||x - x*||^2`` with ``mu`` the smallest eigenvalue of the QP
 Hessian ``H``, since ``J`` has Hessian ``2 H``), so an interior-point or first-order method
 that meets the objective to its accuracy is not failed for the flat directions of a
-badly conditioned problem.  Active-set and direct methods (QR, DAQP) are exact to
-rounding.  The values are at least ten times the largest differences from DAQP measured
-on 8000 closed-loop steps with active limits (200 generated scenarios, each backend's
-default options in ofmpc, ProxSuite bounded as in the property suite): OSQP's plans were
-up to 2.5e-2 off along flat directions with objectives within 3e-6, qpsolvers' OSQP (its
-own defaults) 2.8e-2 and 2.4e-5, Clarabel 3.6e-6 and 1e-9, ProxSuite 7.7e-8 and 1.6e-10.
-The dev profile then found larger ones, and the OSQP and qpsolvers entries were raised to
-ten times those: OSQP warm against cold 7e-5, qpsolvers' Clarabel 3e-6 (OSQP's relative
-dual tolerance scales with ``|g|``, which the soft limits' weight 1e4 makes large).
+badly conditioned problem.
+
+Since every QP plan the controller accepts is refined on its active set and verified to
+satisfy the KKT conditions (:mod:`ofmpc.refine`), the accepted plans of every backend
+are the exact optimum to rounding, whatever the solver's own accuracy: one tolerance for
+all, ``plan = 1e-8`` (the goal of the trusted-constraints work), ``cost = 1e-10``.  The
+property suite passes with it under the ``dev`` profile (10 x the ``ci`` examples); the
+closed-loop lockstep of ``tests/test_limits.py`` measured 0.0 (bit-identical plans).  A
+backend's failures are fallbacks, counted apart, never a looser tolerance.  (Before the
+check, the table ranged from 1e-7 for DAQP to 5e-2 for OSQP through qpsolvers.)
 """
 
 from __future__ import annotations
@@ -51,17 +52,14 @@ class Tolerance:
 #: with the native backend's tighter ones).
 TOLERANCES: dict[str, Tolerance] = {
     "qr": Tolerance(plan=1e-9, cost=1e-12),
-    "daqp": Tolerance(plan=1e-7, cost=1e-10),
-    "proxsuite": Tolerance(plan=1e-6, cost=1e-9),
-    "clarabel": Tolerance(plan=5e-5, cost=1e-8),
-    "osqp": Tolerance(plan=1e-2, cost=5e-4),
-    "qpsolvers:daqp": Tolerance(plan=1e-8, cost=1e-8),
-    "qpsolvers:clarabel": Tolerance(plan=5e-3, cost=3e-5),
-    "qpsolvers:osqp": Tolerance(plan=5e-2, cost=1e-3),
-    "qpsolvers": Tolerance(plan=1e-3, cost=1e-4),
+    "daqp": Tolerance(plan=1e-8, cost=1e-10),
+    "proxsuite": Tolerance(plan=1e-8, cost=1e-10),
+    "clarabel": Tolerance(plan=1e-8, cost=1e-10),
+    "osqp": Tolerance(plan=1e-8, cost=1e-10),
+    "qpsolvers": Tolerance(plan=1e-8, cost=1e-10),
 }
 
-DEFAULT_TOLERANCE = Tolerance(plan=1e-4, cost=1e-6)
+DEFAULT_TOLERANCE = Tolerance(plan=1e-8, cost=1e-10)
 
 
 def tolerance_for(name: str, table: Mapping[str, Tolerance] | None = None) -> Tolerance:
