@@ -8,6 +8,7 @@ import ofmpc
 from ofmpc import MPC, Limits, signals, simulate
 from ofmpc.exceptions import BackendNotAvailable, InfeasibleLimitsError
 from ofmpc.solvers import Backend, Solution, Status, available_backends, get_backend
+from ofmpc.testing import tolerance_for
 
 from .conftest import random_stable_arx
 
@@ -22,20 +23,6 @@ QP_BACKENDS = [
     "qpsolvers:osqp",
 ]
 #: Closed-loop agreement with the exact reference (native DAQP, an active-set method):
-#: (largest first-move deviation, largest relative cost deviation), measured over 2000
-#: steps of the paper's example with du and u limits, with a margin of about 5x.  The
-#: Hessian's smallest eigenvalue is Qu^2 = 0.01, so a cost gap d allows a plan gap of up
-#: to sqrt(2 d / 0.01): interior-point and ADMM tolerances show up in the plan.
-TOLERANCE = {
-    "daqp": (1e-12, 1e-12),
-    "osqp": (1e-5, 5e-7),
-    "proxsuite": (5e-6, 1e-8),
-    "clarabel": (5e-5, 1e-9),
-    "qpsolvers:daqp": (1e-12, 1e-12),
-    "qpsolvers:proxqp": (2e-7, 5e-9),
-    "qpsolvers:clarabel": (2e-3, 1e-7),
-    "qpsolvers:osqp": (1e-5, 5e-7),
-}
 #: Backends that solve the degenerate soft-output-limit steps reliably (see README):
 #: OSQP and ProxSuite hit their iteration limits there at tight tolerances.
 SOFT_RELIABLE = ["daqp", "clarabel", "proxsuite", "osqp", "qpsolvers:daqp"]
@@ -85,9 +72,8 @@ def test_inactive_limits_give_the_qr_plan(paper_model, backend):
         qp.step(y, w)
         qr.step(y, w)
         assert qp.last.path == "qp"
-        np.testing.assert_allclose(
-            qp.last.plan, qr.last.plan, atol=max(TOLERANCE[backend][0] * 10, 1e-9)
-        )
+        tol = tolerance_for(backend)  # the one table: accepted plans are exact
+        np.testing.assert_allclose(qp.last.plan, qr.last.plan, atol=tol.plan_allowed(1.0))
 
 
 def _lockstep(model, lim, backend, steps=2000):
