@@ -63,14 +63,20 @@ def _two_by_two():
     return model, plant
 
 
-@pytest.mark.parametrize("solver", [
-    pytest.param(b, marks=pytest.mark.xfail(
-        strict=True, reason="osqp: iteration limit on the degenerate slack rows; its "
-        "fallbacks hold the loop at an offset")) if b == "osqp" else b for b in NATIVE])
-def test_a_two_by_two_plant_with_dead_times_settles_under_output_limits(solver):
+#: OSQP's ADMM is slow on the slack rows of active output limits: at its default 10000
+#: iterations 50 of 300 steps of this loop stop (|e| 8.5e-8 after 300 steps: a strict
+#: xfail below); with 40000, 5 do and it settles.  The README says so.
+OSQP_FOR_OUTPUT_LIMITS = {"max_iter": 40000}
+
+
+@pytest.mark.parametrize("solver, options", [(b, {}) for b in NATIVE if b != "osqp"] + ([
+    pytest.param("osqp", {}, marks=pytest.mark.xfail(
+        strict=True, reason="osqp at 10000 iterations: 50 of 300 steps fall back")),
+    ("osqp", OSQP_FOR_OUTPUT_LIMITS)] if "osqp" in NATIVE else []))
+def test_a_two_by_two_plant_with_dead_times_settles_under_output_limits(solver, options):
     model, plant = _two_by_two()
     lim = Limits(du_min=-0.5, du_max=0.5, u_min=-3, u_max=3, y_max=[1.05, 0.55])
-    mpc = MPC(model, N=25, Nu=5, Qu=0.3, limits=lim, solver=solver)
+    mpc = MPC(model, N=25, Nu=5, Qu=0.3, limits=lim, solver=solver, solver_options=options)
     traj = simulate(mpc, plant, 300, reference=[1.0, 0.5])
     assert np.abs(traj.e[-50:]).max() < 1e-8
     assert np.all(traj.y_true.max(axis=0) <= [1.05 + 0.02, 0.55 + 0.02])
