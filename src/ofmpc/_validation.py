@@ -33,8 +33,10 @@ def all_finite(arr: np.ndarray) -> bool:
 
 
 def all_bounded(arr: np.ndarray) -> bool:
-    """True when every entry of the float array ``arr`` is finite and at most
-    :data:`MAX_ABS` in magnitude (NaN fails the comparison)."""
+    """True when every entry of ``arr`` is finite and at most :data:`MAX_ABS` in magnitude.
+
+    NaN fails the comparison.
+    """
     if arr.size <= 8:
         return all(map(MAX_ABS.__ge__, map(abs, arr.reshape(-1).tolist())))
     return bool((np.abs(arr) <= MAX_ABS).all())

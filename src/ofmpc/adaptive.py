@@ -1,4 +1,4 @@
-"""Adaptive operation: online identification feeding the predictor (the paper, Sec. VI).
+r"""Adaptive operation: online identification feeding the predictor (the paper, Sec. VI).
 
 :class:`AdaptiveMPC` wraps an :class:`~ofmpc.MPC` (composition) and an
 :class:`~ofmpc.identification.RLSEstimator`.  Each step the estimator takes the measured
@@ -8,8 +8,8 @@ response over the prediction horizon**,
 
 .. math::
 
-    \\delta = \\frac{\\| S_{new} - S_{used} \\|_F}{\\| S_{used} \\|_F}, \\qquad
-    S = [s_1; \\dots; s_N], \\; s_j = \\text{output at } k+j \\text{ after a unit step at } k
+    \delta = \frac{\| S_{new} - S_{used} \|_F}{\| S_{used} \|_F}, \qquad
+    S = [s_1; \dots; s_N], \; s_j = \text{output at } k+j \text{ after a unit step at } k
 
 ``S`` is the first block column of ``G`` (eq. (19)): exactly what the controller's
 plans depend on over its horizon.  Only when ``delta > change_tol`` (and the estimate
@@ -244,14 +244,17 @@ class AdaptiveMPC:
 
     @property
     def phase(self) -> str:
+        """``"identification"`` while the model is being identified, then ``"control"``."""
         return "identification" if self.mpc is None else "control"
 
     @property
     def u_prev(self) -> np.ndarray:
+        """The last applied input :math:`u_{k-1}`, shape ``(nu,)`` (a copy)."""
         return self._u_prev.copy()
 
     @property
     def Nu(self) -> int:
+        """Control horizon: the inner controller's, or the one it will be built with."""
         return self.mpc.Nu if self.mpc is not None else int(self._mpc_args["Nu"] or self.N)
 
     # -- the step -------------------------------------------------------------------------

@@ -27,6 +27,14 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of the ``ofmpc`` command: ``demo``, ``info``, and ``bench`` / ``sweep``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        With one sub-command per tool; ``bench`` and ``sweep`` only where those subpackages
+        are present.
+    """
     parser = argparse.ArgumentParser(prog="ofmpc", description="Offset-free MPC toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="reproduce the paper's examples")
@@ -49,6 +57,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``ofmpc`` command (the console entry point).
+
+    Parameters
+    ----------
+    argv
+        The arguments without the program name; ``None`` reads ``sys.argv``.
+
+    Returns
+    -------
+    int
+        The exit status of the sub-command.
+    """
     args = build_parser().parse_args(argv)
     return int(args.func(args))
 

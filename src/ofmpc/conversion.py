@@ -1,17 +1,17 @@
-"""Conversion between python-control systems and ofmpc's ARX coefficient arrays.
+r"""Conversion between python-control systems and ofmpc's ARX coefficient arrays.
 
 The ARX model of the paper, eq. (4) and (7), is
 
 .. math::
 
-    \\mathbf{y}_k = \\sum_{i=1}^{n} \\mathbf{B}_i \\mathbf{u}_{k-i}
-                  - \\sum_{i=1}^{n} \\mathbf{A}_i \\mathbf{y}_{k-i}
+    \mathbf{y}_k = \sum_{i=1}^{n} \mathbf{B}_i \mathbf{u}_{k-i}
+                  - \sum_{i=1}^{n} \mathbf{A}_i \mathbf{y}_{k-i}
 
-with :math:`\\mathbf{A}_i` of shape ``(ny, ny)`` and :math:`\\mathbf{B}_i` of shape ``(ny, nu)``
+with :math:`\mathbf{A}_i` of shape ``(ny, ny)`` and :math:`\mathbf{B}_i` of shape ``(ny, nu)``
 (eq. (6)). In ofmpc the coefficients are stored as arrays ``A`` of shape ``(n, ny, ny)`` and ``B``
-of shape ``(n, ny, nu)`` with ``A[i-1]`` :math:`= \\mathbf{A}_i` and ``B[i-1]``
-:math:`= \\mathbf{B}_i`. There is no :math:`\\mathbf{B}_0` term: the model is strictly proper,
-:math:`\\mathbf{y}_k` does not depend on :math:`\\mathbf{u}_k`.
+of shape ``(n, ny, nu)`` with ``A[i-1]`` :math:`= \mathbf{A}_i` and ``B[i-1]``
+:math:`= \mathbf{B}_i`. There is no :math:`\mathbf{B}_0` term: the model is strictly proper,
+:math:`\mathbf{y}_k` does not depend on :math:`\mathbf{u}_k`.
 
 Example (paper eq. (33) -> (34)): :math:`1/(s^2 + 2s + 1)` sampled with a zero-order hold at
 0.1 s gives ``A[:, 0, 0] = [-1.8097, 0.8187]`` and ``B[:, 0, 0] = [0.004679, 0.004377]``.
@@ -116,14 +116,14 @@ def _resolve_dt(sys: control.LTI, dt: object, name: str = "sys") -> tuple[float,
 
 
 def _check_arx(A: object, B: object) -> tuple[np.ndarray, np.ndarray]:
-    """Validate ARX coefficient arrays and return them as float arrays.
+    r"""Validate ARX coefficient arrays and return them as float arrays.
 
     Parameters
     ----------
     A
-        Array of shape ``(n, ny, ny)``, ``A[i-1]`` the matrix :math:`\\mathbf{A}_i` of eq. (6).
+        Array of shape ``(n, ny, ny)``, ``A[i-1]`` the matrix :math:`\mathbf{A}_i` of eq. (6).
     B
-        Array of shape ``(n, ny, nu)``, ``B[i-1]`` the matrix :math:`\\mathbf{B}_i` of eq. (6).
+        Array of shape ``(n, ny, nu)``, ``B[i-1]`` the matrix :math:`\mathbf{B}_i` of eq. (6).
 
     Returns
     -------
@@ -205,7 +205,7 @@ def split_delay(delay: float) -> tuple[int, float]:
 def zoh_fractional(
     A: np.ndarray, B: np.ndarray, dt: float, phi: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact sampling of ``dx/dt = A x(t) + B u(t - (d + phi) dt)`` under a zero-order hold.
+    r"""Exact sampling of ``dx/dt = A x(t) + B u(t - (d + phi) dt)`` under a zero-order hold.
 
     With ``u(t) = u_k`` on ``[k dt, (k+1) dt)`` and the delay ``(d + phi) dt``, the delayed
     input equals ``u_{k-d-1}`` on the first ``phi dt`` of the period and ``u_{k-d}`` on the
@@ -215,10 +215,10 @@ def zoh_fractional(
 
     .. math::
 
-        x_{k+1} = \\Phi x_k + \\Gamma_0 u_{k-d} + \\Gamma_1 u_{k-d-1}, \\qquad
-        \\Phi = e^{A\\,dt},\\;
-        \\Gamma_0 = \\int_0^{(1-\\phi)dt} e^{As} ds\\, B,\\;
-        \\Gamma_1 = e^{A(1-\\phi)dt} \\int_0^{\\phi\\,dt} e^{As} ds\\, B
+        x_{k+1} = \Phi x_k + \Gamma_0 u_{k-d} + \Gamma_1 u_{k-d-1}, \qquad
+        \Phi = e^{A\,dt},\;
+        \Gamma_0 = \int_0^{(1-\phi)dt} e^{As} ds\, B,\;
+        \Gamma_1 = e^{A(1-\phi)dt} \int_0^{\phi\,dt} e^{As} ds\, B
 
     and ``Gamma_0 + Gamma_1`` is the ordinary ZOH ``Gamma``.  Each element of the sampled
     transfer function thus gains one numerator coefficient: the fractional part of the
@@ -312,9 +312,11 @@ def _same_poly(p: np.ndarray, q: np.ndarray) -> bool:
 
 def _tf_element(sys: control.TransferFunction, i: int, j: int, dt: float, continuous: bool,
                 phi: float = 0.0):
-    """Discrete ``(num0, num1, den)`` of element ``(i, j)``, normalised, ``b_0`` checked and
-    zeroed.  ``num1`` is the part delayed by one more sample (fractional delay ``phi``,
-    :func:`zoh_fractional`; zero for ``phi = 0``)."""
+    """Discrete ``(num0, num1, den)`` of element ``(i, j)``, normalised.
+
+    ``b_0`` is checked and zeroed.  ``num1`` is the part delayed by one more sample
+    (fractional delay ``phi``, :func:`zoh_fractional`; zero for ``phi = 0``).
+    """
     where = f"element (output {i}, input {j})"
     num, den = _normalise(sys.num[i][j], sys.den[i][j], where)
     if continuous:
@@ -342,9 +344,12 @@ def _tf_element(sys: control.TransferFunction, i: int, j: int, dt: float, contin
 
 
 def _sampled_numerators(A: np.ndarray, B: np.ndarray, C: np.ndarray, dt: float, phi: float):
-    """``(a, num0, num1)``: ``det(zI - Phi)`` and the numerators (``(ny, nu, nx + 1)``, powers
-    of ``z^-1``) of the two input terms of :func:`zoh_fractional`, by Markov parameters
-    (see :func:`_markov_numerators`)."""
+    """``(a, num0, num1)``: ``det(zI - Phi)`` and the numerators of the two input terms.
+
+    The numerators have shape ``(ny, nu, nx + 1)`` (powers of ``z^-1``), for the two input
+    terms of :func:`zoh_fractional`, computed by Markov parameters (see
+    :func:`_markov_numerators`).
+    """
     Phi, G0, G1 = zoh_fractional(A, B, dt, phi)
     a = np.real(np.poly(Phi)) if Phi.shape[0] else np.ones(1)
     return a, _markov_numerators(Phi, G0, C, a), _markov_numerators(Phi, G1, C, a)
@@ -366,8 +371,10 @@ def _markov_numerators(Phi: np.ndarray, Gamma: np.ndarray, C: np.ndarray, a: np.
 
 def _rows_from_tf(sys: control.TransferFunction, dt: float, continuous: bool,
                   phis: np.ndarray | None = None):
-    """Per output row: common monic denominator ``D_i`` and the scaled numerators (eq. (4)),
-    ``(D_i, nums0, nums1)`` with ``nums1`` the parts delayed by one more sample."""
+    """Per output row: common monic denominator ``D_i`` and the scaled numerators (eq. (4)).
+
+    Returns ``(D_i, nums0, nums1)`` with ``nums1`` the parts delayed by one more sample.
+    """
     ny, nu = sys.noutputs, sys.ninputs
     phis = np.zeros((ny, nu)) if phis is None else phis
     rows = []
@@ -451,23 +458,23 @@ def arx_from_control(
     dt: float | None = None,
     delay: int | Sequence[int] | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """ARX coefficients (eq. (4), (6)) of a python-control system.
+    r"""ARX coefficients (eq. (4), (6)) of a python-control system.
 
     .. math::
 
-        \\mathbf{y}_k = \\sum_{i=1}^{n} \\mathbf{B}_i \\mathbf{u}_{k-i}
-                      - \\sum_{i=1}^{n} \\mathbf{A}_i \\mathbf{y}_{k-i}
+        \mathbf{y}_k = \sum_{i=1}^{n} \mathbf{B}_i \mathbf{u}_{k-i}
+                      - \sum_{i=1}^{n} \mathbf{A}_i \mathbf{y}_{k-i}
 
     A continuous system is sampled with a zero-order hold (exact step-invariant
-    discretisation, as in eq. (33) -> (34)). The returned :math:`\\mathbf{A}_i` are diagonal:
+    discretisation, as in eq. (33) -> (34)). The returned :math:`\mathbf{A}_i` are diagonal:
 
     * ``TransferFunction``: row ``i`` gets the common denominator :math:`D_i`, the product of
       the distinct element denominators of that row (identical monic polynomials, compared
       with a relative tolerance of 1e-9, count once; elements equal to zero contribute
-      nothing). Each numerator is multiplied by :math:`D_i / \\mathrm{den}_{ij}`. Rows of lower
+      nothing). Each numerator is multiplied by :math:`D_i / \mathrm{den}_{ij}`. Rows of lower
       order are padded with zero coefficients. No other pole-zero cancellation is attempted.
-    * ``StateSpace``: every row gets :math:`\\det(zI - \\Phi)` (so ``n`` equals the number of
-      states); the numerators come from the Markov parameters :math:`C \\Phi^{k-1} \\Gamma`
+    * ``StateSpace``: every row gets :math:`\det(zI - \Phi)` (so ``n`` equals the number of
+      states); the numerators come from the Markov parameters :math:`C \Phi^{k-1} \Gamma`
       (see ``_rows_from_ss``), exact by the Cayley-Hamilton theorem.
 
     Parameters
@@ -491,9 +498,9 @@ def arx_from_control(
     Returns
     -------
     A : numpy.ndarray
-        Shape ``(n, ny, ny)``, ``A[i-1]`` :math:`= \\mathbf{A}_i`; diagonal matrices.
+        Shape ``(n, ny, ny)``, ``A[i-1]`` :math:`= \mathbf{A}_i`; diagonal matrices.
     B : numpy.ndarray
-        Shape ``(n, ny, nu)``, ``B[i-1]`` :math:`= \\mathbf{B}_i`.
+        Shape ``(n, ny, nu)``, ``B[i-1]`` :math:`= \mathbf{B}_i`.
     dt : float
         The sampling period of the ARX model.
 
@@ -557,17 +564,17 @@ def _arx_observer_form(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def tf_from_arx(A: np.ndarray, B: np.ndarray, dt: float) -> control.TransferFunction:
-    """Discrete transfer matrix of an ARX model (eq. (4)), for round trips and inspection.
+    r"""Discrete transfer matrix of an ARX model (eq. (4)), for round trips and inspection.
 
-    When every :math:`\\mathbf{A}_i` is diagonal, element ``(i, j)`` is
+    When every :math:`\mathbf{A}_i` is diagonal, element ``(i, j)`` is
 
     .. math::
 
-        G_{ij}(z) = \\frac{b^{ij}_1 z^{-1} + \\dots + b^{ij}_n z^{-n}}
-                         {1 + a^{ii}_1 z^{-1} + \\dots + a^{ii}_n z^{-n}}
+        G_{ij}(z) = \frac{b^{ij}_1 z^{-1} + \dots + b^{ij}_n z^{-n}}
+                         {1 + a^{ii}_1 z^{-1} + \dots + a^{ii}_n z^{-n}}
 
     so ``arx_from_control(tf_from_arx(A, B, dt))`` returns ``A`` and ``B`` again. For coupled
-    (non-diagonal) :math:`\\mathbf{A}_i` the denominator is :math:`\\det(zI - F)` of the block
+    (non-diagonal) :math:`\mathbf{A}_i` the denominator is :math:`\det(zI - F)` of the block
     observer realisation (order ``n * ny``), common to every element.
 
     Parameters
@@ -602,12 +609,12 @@ def tf_from_arx(A: np.ndarray, B: np.ndarray, dt: float) -> control.TransferFunc
 
 
 def arx_dc_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Steady-state gain of an ARX model (eq. (4) with constant signals).
+    r"""Steady-state gain of an ARX model (eq. (4) with constant signals).
 
     .. math::
 
-        \\mathbf{K} = \\Big(\\mathbf{I} + \\sum_{i=1}^{n} \\mathbf{A}_i\\Big)^{-1}
-                      \\sum_{i=1}^{n} \\mathbf{B}_i
+        \mathbf{K} = \Big(\mathbf{I} + \sum_{i=1}^{n} \mathbf{A}_i\Big)^{-1}
+                      \sum_{i=1}^{n} \mathbf{B}_i
 
     Parameters
     ----------
@@ -624,7 +631,7 @@ def arx_dc_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     Raises
     ------
     ConfigurationError
-        When :math:`\\mathbf{I} + \\sum \\mathbf{A}_i` is singular: the model has a pole at
+        When :math:`\mathbf{I} + \sum \mathbf{A}_i` is singular: the model has a pole at
         :math:`z = 1` (an integrator) and no finite steady-state gain.
     """
     A, B = _check_arx(A, B)

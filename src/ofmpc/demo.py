@@ -35,6 +35,21 @@ DISTURBANCE_LEVELS = (0.2, -0.1, 0.3, 0.0, -0.25, 0.1)
 
 @dataclass
 class Case:
+    """One simulated case of the paper's Section V.
+
+    Attributes
+    ----------
+    name
+        Short key, also the figure's file name (``"fig2"``, ``"fig3"``, ``"fig4"``).
+    title
+        The figure's title.
+    trajectory
+        The closed-loop record.
+    phases
+        ``(t0, t1)`` intervals over which the reference and the disturbance are constant; the
+        steady-state error is read at the end of each.
+    """
+
     name: str
     title: str
     trajectory: Trajectory
@@ -57,6 +72,19 @@ def _soft_reference() -> Signal:
 
 
 def run_cases(solver: str = "qr") -> list[Case]:
+    """Simulate the paper's Fig. 2, 3 and 4-5 with model (34) on plant (33).
+
+    Parameters
+    ----------
+    solver
+        The backend of every controller.
+
+    Returns
+    -------
+    list of Case
+        Positional (Fig. 2) and offset-free (Fig. 3) control of the nominal plant, then
+        offset-free control of the mismatched plant under input disturbances (Fig. 4-5).
+    """
     model = paper_model()
     cases = []
     cases_spec: tuple[tuple[str, Form, str], ...] = (
@@ -97,6 +125,13 @@ def table(cases: list[Case]) -> str:
 
 
 def write_figures(cases: list[Case], out: Path) -> list[Path]:
+    """Write the PNG figures of ``cases`` into folder ``out`` (needs matplotlib).
+
+    Returns
+    -------
+    list of Path
+        The files written: one per case, and ``fig5.png`` (the error detail) for ``fig4``.
+    """
     from .plotting import plot_trajectory
 
     paths = []
@@ -125,6 +160,22 @@ def write_figures(cases: list[Case], out: Path) -> list[Path]:
 
 
 def main(out: str | Path = "out", plots: bool = True, solver: str = "qr") -> int:
+    """``ofmpc demo paper``: print the steady-state error table and write the figures.
+
+    Parameters
+    ----------
+    out
+        Folder of the figures.
+    plots
+        ``False`` prints the table only.
+    solver
+        The backend of every controller.
+
+    Returns
+    -------
+    int
+        The exit status, 0 (figures are skipped with a note when matplotlib is missing).
+    """
     cases = run_cases(solver)
     print("Paper Section V: steady-state error at the end of each constant phase")
     print(table(cases))

@@ -1,14 +1,14 @@
-"""Online identification: recursive least squares on differenced data (the paper, Sec. VI).
+r"""Online identification: recursive least squares on differenced data (the paper, Sec. VI).
 
 The ARX model (eq. (4)) differenced over two consecutive steps (eq. (10)) is linear in
 its parameters:
 
 .. math::
 
-    \\Delta y_k = \\Theta^T \\varphi_k + \\varepsilon_k, \\qquad
-    \\varphi_k = [-\\Delta y_{k-1}; \\dots; -\\Delta y_{k-n};
-                  \\Delta u_{k-1}; \\dots; \\Delta u_{k-n}], \\qquad
-    \\Theta^T = [A_1 \\cdots A_n \\; B_1 \\cdots B_n]
+    \Delta y_k = \Theta^T \varphi_k + \varepsilon_k, \qquad
+    \varphi_k = [-\Delta y_{k-1}; \dots; -\Delta y_{k-n};
+                  \Delta u_{k-1}; \dots; \Delta u_{k-n}], \qquad
+    \Theta^T = [A_1 \cdots A_n \; B_1 \cdots B_n]
 
 one regressor for all outputs, ``Theta`` of shape ``(n ny + n nu, ny)``.  Constant
 offsets and disturbances vanish in the differences, so no offset parameter is needed.
@@ -22,10 +22,10 @@ Recursion with forgetting (``P_k^{-1} = lambda_k P_{k-1}^{-1} + phi phi^T``):
 
 .. math::
 
-    \\tilde P = P_{k-1} / \\lambda_k, \\quad
-    K = \\tilde P \\varphi / (1 + \\varphi^T \\tilde P \\varphi), \\quad
-    \\Theta_k = \\Theta_{k-1} + K (\\Delta y_k - \\Theta_{k-1}^T \\varphi)^T, \\quad
-    P_k = \\tilde P - K \\varphi^T \\tilde P
+    \tilde P = P_{k-1} / \lambda_k, \quad
+    K = \tilde P \varphi / (1 + \varphi^T \tilde P \varphi), \quad
+    \Theta_k = \Theta_{k-1} + K (\Delta y_k - \Theta_{k-1}^T \varphi)^T, \quad
+    P_k = \tilde P - K \varphi^T \tilde P
 
 **Wind-up guard (bounded trace).**  Without excitation (``phi`` ~ 0, e.g. a constant
 input at rest) plain exponential forgetting divides ``P`` by ``lambda`` every step and
@@ -35,7 +35,7 @@ algorithm).  Here the forgetting factor of each step is
 
 .. math::
 
-    \\lambda_k = \\min(1, \\max(\\lambda, \\operatorname{tr} P_{k-1} / t_{max}))
+    \lambda_k = \min(1, \max(\lambda, \operatorname{tr} P_{k-1} / t_{max}))
 
 so the inflated ``P~`` never has a trace above ``max(t_max, tr P_{k-1})``, and the
 measurement update only lowers it: by induction ``tr P_k <= max(t_max, tr P_0)`` for
@@ -141,8 +141,10 @@ class RLSEstimator:
 
     # -- data ----------------------------------------------------------------------------
     def reset_data(self) -> None:
-        """Forget the stored past samples (not the estimate): the next ``n + 1`` calls of
-        :meth:`update` only refill the regressor."""
+        """Forget the stored past samples (not the estimate).
+
+        The next ``n + 1`` calls of :meth:`update` only refill the regressor.
+        """
         self._y = np.zeros((self.n + 1, self.ny))  # row i: y_{k-1-i}
         self._u = np.zeros((self.n + 1, self.nu))  # row i: u_{k-1-i}
         self._seen = 0
@@ -213,8 +215,13 @@ class RLSEstimator:
         return A.copy(), B.copy()
 
     def model(self) -> ARXModel:
-        """The current estimate as an :class:`~ofmpc.ARXModel` (raises
-        :class:`~ofmpc.ConfigurationError` while every ``B_i`` is still zero)."""
+        """The current estimate as an :class:`~ofmpc.ARXModel`.
+
+        Raises
+        ------
+        ConfigurationError
+            While every ``B_i`` is still zero.
+        """
         A, B = self.coefficients()
         return ARXModel(A=A, B=B, dt=self.dt)
 

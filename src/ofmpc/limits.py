@@ -182,6 +182,13 @@ def _hard_flags(value: Any, ny: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ResolvedLimits:
+    """:class:`Limits` checked and expanded to one entry per channel (``inf`` where absent).
+
+    Built by :meth:`Limits.resolve` for a given ``nu`` and ``ny``; the rows of the QP are
+    formed from it. Attributes as in :class:`Limits`, with ``y_hard`` a boolean array of
+    length ``ny`` and ``y_from`` 0 when the first limited step is found automatically.
+    """
+
     du_min: np.ndarray
     du_max: np.ndarray
     u_min: np.ndarray
@@ -194,10 +201,12 @@ class ResolvedLimits:
 
     @property
     def has_du(self) -> bool:
+        """True when some increment has a finite lower or upper limit."""
         return bool(np.any(np.isfinite(self.du_min)) or np.any(np.isfinite(self.du_max)))
 
     @property
     def has_u(self) -> bool:
+        """True when some input has a finite lower or upper limit."""
         return bool(np.any(np.isfinite(self.u_min)) or np.any(np.isfinite(self.u_max)))
 
     @property
@@ -223,4 +232,5 @@ class ResolvedLimits:
 
     @property
     def any(self) -> bool:
+        """True when any increment, input or output is limited."""
         return self.has_du or self.has_u or self.y_channels.size > 0

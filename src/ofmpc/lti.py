@@ -1,4 +1,4 @@
-"""The unconstrained control law as an LTI system (as ``ss(mpc)`` in MATLAB).
+r"""The unconstrained control law as an LTI system (as ``ss(mpc)`` in MATLAB).
 
 Without active limits the move of one step is linear in the step's data (eq. (30)-(32)):
 the QR solution ``R_1 v = c_1`` with ``c_1 = K_{c1} [w; h_k]`` (:class:`~ofmpc.Problem`)
@@ -6,8 +6,8 @@ gives the first move ``v_0 = F [w; h_k]``, ``F = (R_1^{-1} K_{c1})_{1:nu}``, and
 
 .. math::
 
-    u_k = u_{k-1} + v_0 \\quad \\text{(incremental, eq. (32))}, \\qquad
-    u_k = v_0 \\quad \\text{(positional)}.
+    u_k = u_{k-1} + v_0 \quad \text{(incremental, eq. (32))}, \qquad
+    u_k = v_0 \quad \text{(positional)}.
 
 The history is the controller's state.  With ``c_k`` the history committed after step
 ``k - 1`` (what :meth:`MPC.state` calls ``history``), the predictor's bookkeeping is
@@ -18,8 +18,8 @@ the law is the discrete state-space system
 
 .. math::
 
-    c_{k+1} = (P_h + P_u L) S\\, c_k + P_u F_w\\, w_k + (P_h + P_u L) E\\, y_k, \\qquad
-    u_k = L S\\, c_k + F_w\\, w_k + L E\\, y_k
+    c_{k+1} = (P_h + P_u L) S\, c_k + P_u F_w\, w_k + (P_h + P_u L) E\, y_k, \qquad
+    u_k = L S\, c_k + F_w\, w_k + L E\, y_k
 
 from ``(w_k, y_k)`` (a constant reference over the horizon) to ``u_k``.  ``S``, ``E``,
 ``P_h``, ``P_u`` are read off the predictor's own methods on unit vectors, so the system
@@ -44,8 +44,10 @@ __all__ = ["law_matrices", "linear_law", "loop_margins", "model_system"]
 
 
 def law_matrices(mpc: MPC) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, C, D)`` of :func:`linear_law`; ``B`` and ``D`` have the ``w`` columns first,
-    then the ``y`` columns."""
+    """``(A, B, C, D)`` of :func:`linear_law`.
+
+    ``B`` and ``D`` have the ``w`` columns first, then the ``y`` columns.
+    """
     pred = mpc.predictor
     if getattr(pred, "measured", False):
         raise ConfigurationError(
@@ -129,8 +131,9 @@ def model_system(mpc: MPC) -> control.StateSpace:
 
 
 def loop_margins(mpc: MPC, points: int = 2000) -> dict[str, float]:
-    """Stability margins of the unconstrained law in loop with the model, broken at the
-    plant input.
+    """Stability margins of the unconstrained law in loop with the model.
+
+    The loop is broken at the plant input.
 
     With the law's feedback part ``K_y`` (from ``y`` to ``u``) and the model ``P``, the
     loop transfer at the input is ``L(z) = -K_y(z) P(z)`` (negative-feedback convention)
@@ -169,8 +172,9 @@ def loop_margins(mpc: MPC, points: int = 2000) -> dict[str, float]:
 
 
 def _siso_margins(at: Any, omega: np.ndarray, values: np.ndarray) -> tuple[float, float]:
-    """Gain margin (factor) and phase margin (degrees) of a SISO loop ``L`` from its
-    response on the grid ``omega``, each crossing refined by Brent's method on ``at``.
+    """Gain margin (factor) and phase margin (degrees) of a SISO loop ``L``.
+
+    From its response on the grid ``omega``, each crossing refined by Brent's method on ``at``.
 
     Phase crossovers: ``Im L = 0`` with ``Re L < 0`` (also at Nyquist, where ``L`` is
     real); GM ``= 1 / |L|`` there, the smallest.  Gain crossovers: ``|L| = 1``; PM ``=

@@ -1,10 +1,10 @@
-"""ARX models (paper eq. (2)-(7)).
+r"""ARX models (paper eq. (2)-(7)).
 
 Sign convention as the paper:
 
 .. math::
 
-    y_k = \\sum_{i=1}^{n} B_i u_{k-i} - \\sum_{i=1}^{n} A_i y_{k-i} \\; (+ e_k)
+    y_k = \sum_{i=1}^{n} B_i u_{k-i} - \sum_{i=1}^{n} A_i y_{k-i} \; (+ e_k)
 
 with ``A_i`` of shape ``(ny, ny)`` and ``B_i`` of shape ``(ny, nu)``.  SISO is MIMO with
 ``ny = nu = 1``; ``nu > ny`` (over-actuated systems) is allowed.
@@ -22,7 +22,7 @@ from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError
 
 
 class ARXModel:
-    """A discrete-time ARX model, SISO (``a=``, ``b=``) or MIMO (``A=``, ``B=``).
+    r"""A discrete-time ARX model, SISO (``a=``, ``b=``) or MIMO (``A=``, ``B=``).
 
     Parameters
     ----------
@@ -46,10 +46,10 @@ class ARXModel:
         ...).  The library never converts it: signals of time are evaluated in it.
     T
         Noise filter (the observer or *T polynomial* of GPC) ``[1, t_1, ..., t_m]``, the
-        coefficients of :math:`T(z^{-1}) = 1 + t_1 z^{-1} + \\dots + t_m z^{-m}`, stable
-        (every root of :math:`z^m + t_1 z^{m-1} + \\dots + t_m` inside the unit circle).
+        coefficients of :math:`T(z^{-1}) = 1 + t_1 z^{-1} + \dots + t_m z^{-m}`, stable
+        (every root of :math:`z^m + t_1 z^{m-1} + \dots + t_m` inside the unit circle).
         It is the modeller's estimate of the colour of the output noise, the ``C``
-        polynomial of the CARIMA model :math:`A \\Delta y = B \\Delta u + T e`, so it
+        polynomial of the CARIMA model :math:`A \Delta y = B \Delta u + T e`, so it
         lives with the model; :class:`~ofmpc.Predictor` (and thus :class:`~ofmpc.MPC`)
         reads it and predicts from filtered past outputs and inputs (see "Noise filter"
         in :mod:`ofmpc.predictor`).  Default ``[1]``: no filter, the paper's predictor.
@@ -300,13 +300,13 @@ class ARXModel:
 
 
 def noise_filter(T: Any) -> np.ndarray:
-    """The validated noise filter ``[1, t_1, ..., t_m]`` (read-only; ``[1.]`` for ``None``).
+    r"""The validated noise filter ``[1, t_1, ..., t_m]`` (read-only; ``[1.]`` for ``None``).
 
     Raises
     ------
     ConfigurationError
         ``T`` is not a finite 1-D vector, does not start with 1, or is not stable (a root
-        of :math:`z^m + t_1 z^{m-1} + \\dots + t_m` on or outside the unit circle: the
+        of :math:`z^m + t_1 z^{m-1} + \dots + t_m` on or outside the unit circle: the
         filter :math:`1/T` of the past data would diverge).
     """
     if T is None:
@@ -333,8 +333,10 @@ def noise_filter(T: Any) -> np.ndarray:
 def channel_names(
     names: Sequence[str] | None, size: int, prefix: str, name: str
 ) -> tuple[str, ...]:
-    """Validated channel names: ``size`` distinct non-empty strings, or the default
-    ``prefix1 .. prefix{size}`` when ``names`` is ``None``."""
+    """Validated channel names: ``size`` distinct non-empty strings.
+
+    The default ``prefix1 .. prefix{size}`` when ``names`` is ``None``.
+    """
     if names is None:
         return tuple(f"{prefix}{j + 1}" for j in range(size))
     if isinstance(names, str):

@@ -1,7 +1,7 @@
-"""Simulated plants for closed-loop simulation.
+r"""Simulated plants for closed-loop simulation.
 
 A plant is sampled with period ``dt``; at sample ``k`` it shows its measurement
-:math:`\\mathbf{y}_k` (:meth:`Plant.output`) and is then driven over
+:math:`\mathbf{y}_k` (:meth:`Plant.output`) and is then driven over
 :math:`[t_k, t_k + dt)` by an input held constant (zero-order hold, :meth:`Plant.advance`).
 Disturbances are added by the simulator: an input disturbance ``d`` is applied with
 ``plant.advance(u + d)``, an output disturbance by adding it to ``plant.output()``.
@@ -58,7 +58,7 @@ class Plant(Protocol):
         """Go to the steady state for the constant input ``u0`` (zeros if ``None``)."""
 
     def output(self) -> np.ndarray:
-        """Return the measurement :math:`\\mathbf{y}_k` at the current sample, shape ``(ny,)``."""
+        r"""Return the measurement :math:`\mathbf{y}_k` at the current sample, shape ``(ny,)``."""
 
     def advance(self, u: np.ndarray) -> None:
         """Hold ``u`` over :math:`[t_k, t_k + dt)` and move to sample ``k + 1``."""
@@ -121,8 +121,11 @@ def _tf_realisation(sys: control.TransferFunction) -> tuple[np.ndarray, ...]:
 
 def _channel_delays(delay: object, sys: control.LTI, channels: np.ndarray | None,
                     continuous: bool) -> np.ndarray:
-    """Dead time in samples of each channel (an input of a state-space system, an element
-    of a transfer function); the forms of ``delay`` are those of ``arx_from_control``."""
+    """Dead time in samples of each channel.
+
+    A channel is an input of a state-space system or an element of a transfer function;
+    the forms of ``delay`` are those of ``arx_from_control``.
+    """
     ny, nu = sys.noutputs, sys.ninputs
     per = _check_delay(delay, ny, nu, continuous)  # (ny, nu)
     if channels is not None:
@@ -136,7 +139,7 @@ def _channel_delays(delay: object, sys: control.LTI, channels: np.ndarray | None
 
 
 class ControlPlant:
-    """A python-control system as a sampled plant, optionally with input dead times.
+    r"""A python-control system as a sampled plant, optionally with input dead times.
 
     A continuous system is discretised once, exactly, with a zero-order hold (matrix
     exponential of the augmented matrix), so :meth:`advance` is a few matrix-vector
@@ -144,7 +147,7 @@ class ControlPlant:
 
     .. math::
 
-        x_{k+1} = \\Phi x_k + \\Gamma u_k, \\qquad y_k = C x_k + D u_{k-1}
+        x_{k+1} = \Phi x_k + \Gamma u_k, \qquad y_k = C x_k + D u_{k-1}
 
     With a dead time of ``d + phi`` samples on a channel (``d`` whole, ``0 <= phi < 1``),
     the delayed held input is ``u_{k-d-1}`` for the first ``phi dt`` of the period and
@@ -152,8 +155,8 @@ class ControlPlant:
 
     .. math::
 
-        x_{k+1} = \\Phi x_k + \\Gamma_0 u_{k-d} + \\Gamma_1 u_{k-d-1},
-        \\qquad y_k = C x_k + D u_{k-d-1}
+        x_{k+1} = \Phi x_k + \Gamma_0 u_{k-d} + \Gamma_1 u_{k-d-1},
+        \qquad y_k = C x_k + D u_{k-d-1}
 
     so the samples are those of the continuous plant with the delay, whatever ``phi``.
     The measurement uses the input held at measurement time (``u_{k-1}`` without delay):
@@ -242,15 +245,15 @@ class ControlPlant:
         return self._x.copy()
 
     def reset(self, u0: np.ndarray | None = None) -> None:
-        """Go to the steady state for the constant input ``u0``.
+        r"""Go to the steady state for the constant input ``u0``.
 
         Parameters
         ----------
         u0
             Shape ``(nu,)``; zeros if ``None``. The state becomes
-            :math:`(I - \\Phi)^{-1} \\Gamma u_0`, the equilibrium (meant for stable plants),
+            :math:`(I - \Phi)^{-1} \Gamma u_0`, the equilibrium (meant for stable plants),
             and every past input (the dead-time registers) ``u0``.
-            When :math:`I - \\Phi` is singular (a pole at :math:`z = 1`, e.g. an integrator) no
+            When :math:`I - \Phi` is singular (a pole at :math:`z = 1`, e.g. an integrator) no
             equilibrium exists for a nonzero ``u0`` and the state is set to zero.
         """
         u0 = np.zeros(self.nu) if u0 is None else _check_input(u0, self.nu, "u0")
@@ -267,8 +270,10 @@ class ControlPlant:
         return self.C @ self._x + self._Dc @ held
 
     def advance(self, u: np.ndarray) -> None:
-        """Hold ``u`` (shape ``(nu,)``) over one period: :math:`x_{k+1} = \\Phi x_k +
-        \\Gamma_0 u_{k-d} + \\Gamma_1 u_{k-d-1}` per channel."""
+        r"""Hold ``u`` (shape ``(nu,)``) over one period.
+
+        Per channel, :math:`x_{k+1} = \Phi x_k + \Gamma_0 u_{k-d} + \Gamma_1 u_{k-d-1}`.
+        """
         u = _check_input(u, self.nu, "u")
         buf = self._ubuf
         buf[1:] = buf[:-1].copy()
@@ -278,22 +283,22 @@ class ControlPlant:
 
 
 class ARXPlant:
-    """An ARX model (eq. (4)) as a sampled plant.
+    r"""An ARX model (eq. (4)) as a sampled plant.
 
-    Keeps shift registers of the last ``n`` outputs :math:`y_k, \\dots, y_{k-n+1}` and inputs
-    :math:`u_{k-1}, \\dots, u_{k-n}`; :meth:`advance` computes
+    Keeps shift registers of the last ``n`` outputs :math:`y_k, \dots, y_{k-n+1}` and inputs
+    :math:`u_{k-1}, \dots, u_{k-n}`; :meth:`advance` computes
 
     .. math::
 
-        \\mathbf{y}_{k+1} = \\sum_{i=1}^{n} \\mathbf{B}_i \\mathbf{u}_{k+1-i}
-                          - \\sum_{i=1}^{n} \\mathbf{A}_i \\mathbf{y}_{k+1-i}
+        \mathbf{y}_{k+1} = \sum_{i=1}^{n} \mathbf{B}_i \mathbf{u}_{k+1-i}
+                          - \sum_{i=1}^{n} \mathbf{A}_i \mathbf{y}_{k+1-i}
 
     Parameters
     ----------
     A
-        Shape ``(n, ny, ny)``, ``A[i-1]`` :math:`= \\mathbf{A}_i`.
+        Shape ``(n, ny, ny)``, ``A[i-1]`` :math:`= \mathbf{A}_i`.
     B
-        Shape ``(n, ny, nu)``, ``B[i-1]`` :math:`= \\mathbf{B}_i`.
+        Shape ``(n, ny, nu)``, ``B[i-1]`` :math:`= \mathbf{B}_i`.
     dt
         Sampling period in seconds, > 0.
     """
@@ -328,7 +333,7 @@ class ARXPlant:
         self._u[:] = u0
 
     def output(self) -> np.ndarray:
-        """Measurement :math:`\\mathbf{y}_k`, shape ``(ny,)``."""
+        r"""Measurement :math:`\mathbf{y}_k`, shape ``(ny,)``."""
         return self._y[0].copy()
 
     def advance(self, u: np.ndarray) -> None:

@@ -435,8 +435,11 @@ def _plan(info: Any, plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _past(
     info: Any, past: Trajectory | None, count: int, dt: float, ny: int
 ) -> tuple[np.ndarray, ...]:
-    """Times and values of the past: outputs to ``y_k``; inputs and increments to
-    ``u_{k-1}``, each staircase closed at ``t_k``."""
+    """Times and values of the past.
+
+    Outputs up to ``y_k``; inputs and increments up to ``u_{k-1}``, each staircase closed
+    at ``t_k``.
+    """
     k = int(info.k)
     y_k = np.asarray(info.history)[:ny]
     u_prev = np.asarray(info.u) - np.asarray(info.du)

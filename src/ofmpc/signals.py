@@ -135,7 +135,8 @@ def sinusoid(
 ) -> Signal:
     """``offset + amplitude sin(2 pi (t - start) / period + phase)`` on ``[start, stop)``.
 
-    Zero outside that interval."""
+    Zero outside that interval.
+    """
     if not period > 0:
         raise ConfigurationError(f"period: expected a positive number, found {period!r}")
     amp = np.atleast_1d(as_float_array(amplitude, "amplitude"))
@@ -161,8 +162,10 @@ def ramp(slope: Any, start: float = 0.0, stop: float = np.inf) -> Signal:
 def as_signal(
     value: Any, dt: float | None = None, name: str = "signal", size: int | None = None
 ) -> Signal:
-    """A :class:`Signal` from a Signal, callable, constant, or an array of per-sample values
-    (row ``k`` at ``t = k dt``, the last row held; :attr:`Signal.length` says how many).
+    """A :class:`Signal` from a Signal, callable, constant, or array of per-sample values.
+
+    An array gives row ``k`` at ``t = k dt``, the last row held (:attr:`Signal.length` says
+    how many rows there are).
 
     A 1-D array is per-sample values of a single channel, unless ``size`` (the number of
     channels) equals its length: then it is a per-channel constant (for one channel, a

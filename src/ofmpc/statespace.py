@@ -1,10 +1,10 @@
-"""State-space models in the incremental form -- the paper's eq. (1), (9) and (16)-(22).
+r"""State-space models in the incremental form -- the paper's eq. (1), (9) and (16)-(22).
 
 The model (eq. (1) without its disturbances) is
 
 .. math::
 
-    x_{k+1} = A x_k + B u_k, \\qquad y_k = C x_k
+    x_{k+1} = A x_k + B u_k, \qquad y_k = C x_k
 
 strictly proper (no ``D``).  Subtracting it over two consecutive steps removes every
 constant offset (an input disturbance ``B d``, an output offset ``d_y``, a wrong
@@ -12,8 +12,8 @@ operating point):
 
 .. math::
 
-    \\Delta x_{k+1} = A \\Delta x_k + B \\Delta u_k, \\qquad
-    \\hat y_{k+j} = y_k + C (\\Delta x_{k+1} + \\dots + \\Delta x_{k+j})
+    \Delta x_{k+1} = A \Delta x_k + B \Delta u_k, \qquad
+    \hat y_{k+j} = y_k + C (\Delta x_{k+1} + \dots + \Delta x_{k+j})
 
 so, as for ARX models (eq. (15)-(17)), predictions are anchored on the *measured* ``y_k``
 and the plan is the sequence of input increments (eq. (19)-(21)).
@@ -25,13 +25,13 @@ The state increment ``dx_k = x_k - x_{k-1}`` comes from one of two sources (``ob
 
   .. math::
 
-      \\hat x_k = \\hat x_{k|k-1} + L (y_k - C \\hat x_{k|k-1}), \\qquad
-      \\hat x_{k|k-1} = A \\hat x_{k-1} + B u_{k-1}
+      \hat x_k = \hat x_{k|k-1} + L (y_k - C \hat x_{k|k-1}), \qquad
+      \hat x_{k|k-1} = A \hat x_{k-1} + B u_{k-1}
 
   It assumes ``(A, C)`` detectable (observable modes may be placed; unobservable ones
   must be stable) and needs the error matrix ``(I - L C) A`` to be stable.  Constant
-  disturbances and a constant model mismatch make ``\\hat x`` *biased*, but the bias
-  converges to a constant, so ``d\\hat x_k = \\hat x_k - \\hat x_{k-1}`` converges to the
+  disturbances and a constant model mismatch make ``\hat x`` *biased*, but the bias
+  converges to a constant, so ``d\hat x_k = \hat x_k - \hat x_{k-1}`` converges to the
   true increment and, at rest, to zero: the anchoring on ``y_k`` absorbs the rest and
   tracking stays offset-free.  ``"kalman"`` uses the steady-state Kalman gain for the
   covariances ``process_noise`` (``Q``, default ``I``) and ``measurement_noise`` (``R``,
@@ -191,10 +191,12 @@ class StateSpaceModel:
 
     @property
     def ny(self) -> int:
+        """Number of outputs."""
         return int(self.C.shape[0])
 
     @property
     def nu(self) -> int:
+        """Number of inputs."""
         return int(self.B.shape[1])
 
     def dcgain(self) -> np.ndarray:
@@ -205,9 +207,11 @@ class StateSpaceModel:
         return self.C @ np.linalg.solve(den, self.B)
 
     def poles(self) -> np.ndarray:
+        """Eigenvalues of ``A`` (the discrete poles), complex array of length ``nx``."""
         return np.linalg.eigvals(self.A)
 
     def is_stable(self, margin: float = 0.0) -> bool:
+        """True when every pole lies inside the circle of radius ``1 - margin``."""
         return bool(np.all(np.abs(self.poles()) < 1.0 - margin))
 
     def predictor(self, N: int, Nu: int | None = None, form: str = "incremental"

@@ -1,5 +1,6 @@
-"""An MPC whose step also takes the measured state ``x_k`` (state-space models with
-``observer="measured"``).
+"""An MPC whose step also takes the measured state ``x_k``.
+
+For state-space models with ``observer="measured"``.
 
 :class:`~ofmpc.MPC` itself accepts any :class:`~ofmpc.StateSpaceModel`; with the
 default observer its API is unchanged.  Only when the states are *measured* does a step

@@ -1,5 +1,7 @@
-"""Monte-Carlo robustness and tuning studies: many independent closed loops, on this
-machine (local processes, the default) or on a ``dask.distributed`` cluster, unchanged.
+"""Monte-Carlo robustness and tuning studies: many independent closed loops.
+
+They run on this machine (local processes, the default) or on a ``dask.distributed``
+cluster, unchanged.
 
 .. code-block:: python
 

@@ -1,5 +1,6 @@
-"""From a study and a run to the objects of one closed loop: model, controller, real plant,
-reference, disturbances and noise.
+"""From a study and a run to the objects of one closed loop.
+
+The objects are the model, controller, real plant, reference, disturbances and noise.
 
 The draws of sample ``s`` come from ``numpy.random.SeedSequence(seed, spawn_key=(s,))``
 alone, in a fixed order (plant gains, time constants, extra dead times per element, then
@@ -43,6 +44,13 @@ def rng_of(study: Study, sample: int) -> np.random.Generator:
 
 
 def make_model(study: Study) -> ARXModel:
+    """The controller's model of ``study`` (``num``/``den``, ``a``/``b`` or ``A``/``B``).
+
+    Raises
+    ------
+    ConfigurationError
+        Naming the ``model`` table when the model cannot be built.
+    """
     m = study.model
     try:
         if "num" in m:
@@ -70,6 +78,17 @@ def mpc_keywords(study: Study, tuning: dict[str, Any]) -> dict[str, Any]:
 
 
 def make_controller(study: Study, tuning: dict[str, Any], model: ARXModel | None = None) -> Any:
+    """The controller of one tuning: the study's factory (default :class:`~ofmpc.MPC`).
+
+    Parameters
+    ----------
+    study
+        The study.
+    tuning
+        One point of the grid (:meth:`Study.tunings`).
+    model
+        The model, when already built (:func:`make_model` otherwise).
+    """
     model = make_model(study) if model is None else model
     kw = mpc_keywords(study, tuning)
     factory = study.factory if study.factory is not None else MPC
@@ -163,8 +182,10 @@ def draw(study: Study, sample: int, ny: int, nu: int) -> Draw:
 
 
 def check_study(study: Study) -> None:
-    """Build the model, the nominal plant and every tuning's controller once, in the driver,
-    so that a bad value fails before any run, naming its field."""
+    """Build the model, the nominal plant and every tuning's controller once, in the driver.
+
+    This is done so that a bad value fails before any run, naming its field.
+    """
     model = make_model(study)
     plant = nominal_plant(study)
     if (plant.ny, plant.nu) != (model.ny, model.nu):

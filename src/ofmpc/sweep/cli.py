@@ -47,6 +47,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def main(args: argparse.Namespace) -> int:
+    """``ofmpc sweep STUDY`` (run, write the summary, print it) or ``ofmpc sweep report OUT``.
+
+    Returns
+    -------
+    int
+        The exit status: 2 for a study or a folder that cannot be used, 1 when some runs
+        failed, else 0.
+    """
     from . import report as rep
     from .driver import run_study
     from .study import load_study

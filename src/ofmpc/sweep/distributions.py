@@ -71,6 +71,7 @@ class Dist:
 
     @property
     def is_random(self) -> bool:
+        """True unless the distribution is a fixed value."""
         return self.kind != "fixed"
 
 
@@ -78,7 +79,8 @@ def parse(value: Any, field: str, *, integer: bool = False, positive: bool = Fal
     """A :class:`Dist` from a study-file value; :class:`ConfigurationError` naming ``field``.
 
     ``integer`` requires whole numbers (dead times in samples), ``positive`` values > 0
-    (factors, standard deviations)."""
+    (factors, standard deviations).
+    """
     if isinstance(value, dict):
         if len(value) != 1 or next(iter(value)) not in KINDS:
             raise ConfigurationError(

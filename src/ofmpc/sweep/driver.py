@@ -1,5 +1,8 @@
-"""``run_study``: expand a study, skip the runs already in the output, chunk the rest, run
-them on an engine and write each finished chunk at once."""
+"""``run_study``: expand a study, run what is missing on an engine, write chunk by chunk.
+
+The runs already in the output are skipped, the rest chunked, run on an engine, and each
+finished chunk is written at once.
+"""
 
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ class Progress:
         self.start = time.monotonic()
 
     def update(self, rows: list[dict[str, Any]]) -> None:
+        """Count the finished ``rows`` (and the failed ones) and redraw the bar."""
         self.done += len(rows)
         self.failed += sum(r.get("outcome") != "ok" for r in rows)
         if self.enabled:
@@ -43,14 +47,17 @@ class Progress:
             self.stream.flush()
 
     def close(self) -> None:
+        """End the bar's line."""
         if self.enabled:
             self.stream.write("\n")
             self.stream.flush()
 
 
 def chunk_size_for(run_seconds: float, n_runs: int, workers: int) -> int:
-    """Runs per task: about :data:`TARGET_CHUNK_SECONDS` of work, but at least four tasks
-    per worker while there are enough runs (load balance)."""
+    """Runs per task: about :data:`TARGET_CHUNK_SECONDS` of work.
+
+    But at least four tasks per worker while there are enough runs (load balance).
+    """
     by_time = math.ceil(TARGET_CHUNK_SECONDS / max(run_seconds, 1e-4))
     by_balance = math.ceil(n_runs / (4 * max(workers, 1)))
     return max(1, min(by_time, by_balance))
@@ -166,7 +173,8 @@ def replay(study: Study | str | Path, row: Any) -> Any:
 
     ``row`` is a row of the table (a ``Series`` or a dict with ``run``, ``tuning`` and
     ``sample``); ``study`` the study or the output folder of the sweep.  The metrics of the
-    returned row equal those of ``row`` bit for bit (timings aside)."""
+    returned row equal those of ``row`` bit for bit (timings aside).
+    """
     from .runner import simulate_run
     from .store import load_study_of
 

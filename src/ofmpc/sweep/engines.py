@@ -54,10 +54,12 @@ class SerialEngine:
     workers = 1
 
     def run(self, source: tuple[str, str], chunks: Sequence[Chunk]) -> Iterator[Outcome]:
+        """Run ``chunks`` in order; yield each with its rows."""
         for chunk in chunks:
             yield chunk, run_chunk(source, chunk)
 
     def close(self) -> None:
+        """Nothing to release."""
         pass
 
 
@@ -74,6 +76,7 @@ class ProcessEngine:
         self._pool: ProcessPoolExecutor | None = None
 
     def run(self, source: tuple[str, str], chunks: Sequence[Chunk]) -> Iterator[Outcome]:
+        """Run ``chunks`` on a process pool; yield each with its rows (or exception) as it ends."""
         ctx = multiprocessing.get_context(self.start_method)
         if self.start_method == "forkserver":
             ctx.set_forkserver_preload(["ofmpc.sweep.runner"])
@@ -92,14 +95,18 @@ class ProcessEngine:
             self.close()
 
     def close(self) -> None:
+        """Shut the pool down, cancelling what has not started."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
 
 class DaskEngine:
-    """A ``dask.distributed`` cluster: a ``Client`` you made, or a scheduler address
-    (``tcp://host:8786``) to which the engine connects (and which it closes at the end)."""
+    """A ``dask.distributed`` cluster as an engine.
+
+    Give a ``Client`` you made, or a scheduler address (``tcp://host:8786``) to which the
+    engine connects (and which it closes at the end).
+    """
 
     name = "dask"
 
@@ -121,6 +128,7 @@ class DaskEngine:
         self.workers = max(sum(w.get("nthreads", 1) for w in info["workers"].values()), 1)
 
     def run(self, source: tuple[str, str], chunks: Sequence[Chunk]) -> Iterator[Outcome]:
+        """Submit ``chunks`` to the cluster; yield each with its rows (or exception) when done."""
         from distributed import as_completed
 
         futures = {}
@@ -140,13 +148,17 @@ class DaskEngine:
                     fut.cancel()
 
     def close(self) -> None:
+        """Close the client if the engine opened it."""
         if self._own:
             self.client.close()
 
 
 def make_engine(engine: Any = None, workers: int | None = None) -> Any:
-    """``None``/``"processes"`` (local processes), ``"serial"``, a ``distributed.Client``, a
-    scheduler address ``"tcp://..."``, or an engine object."""
+    """The engine named by ``engine``.
+
+    ``None``/``"processes"`` (local processes), ``"serial"``, a ``distributed.Client``, a
+    scheduler address ``"tcp://..."``, or an engine object.
+    """
     if engine is None or engine == "processes":
         return ProcessEngine(workers)
     if engine == "serial":

@@ -1,9 +1,9 @@
-"""The metrics of one closed-loop run, computed from its :class:`~ofmpc.Trajectory`.
+r"""The metrics of one closed-loop run, computed from its :class:`~ofmpc.Trajectory`.
 
 Over all outputs (sums for the integrals, worst case for the others):
 
 ``iae``, ``ise``
-    :math:`\\sum_k |e_k| dt` and :math:`\\sum_k e_k^2 dt`, ``e = w - y_true``.
+    :math:`\sum_k |e_k| dt` and :math:`\sum_k e_k^2 dt`, ``e = w - y_true``.
 ``overshoot``
     Largest excursion beyond the new level after a reference step, relative to the step
     (``0.1`` = 10 %); measured until the next change of the reference or a disturbance.

@@ -186,8 +186,11 @@ def _worst(study: Study, ok: Any, folder: Path, plt: Any, worst: int, out: Path)
 
 
 def write_report(out: str | Path, *, figures: bool = True, worst: int = 4) -> str:
-    """Write ``summary.md``, ``summary.csv`` and (``figures``) ``figures/*.png`` of the sweep
-    in ``out``; return the Markdown summary."""
+    """Write the summary (and figures) of the sweep in ``out``; return the Markdown summary.
+
+    The files are ``summary.md``, ``summary.csv`` and, with ``figures``,
+    ``figures/*.png``.
+    """
     store = Store(out)
     df = store.read()
     study = store.study

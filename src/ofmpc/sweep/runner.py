@@ -149,16 +149,20 @@ def _study(source: tuple[str, str]) -> Study:
 
 
 def run_chunk(source: tuple[str, str], runs: Sequence[tuple[int, int, int]]) -> list[dict]:
-    """Execute ``runs`` (``(run, tuning, sample)`` triples) of the study given by ``source``,
-    BLAS pinned to one thread.  The entry point of every engine's workers."""
+    """Execute ``runs`` (``(run, tuning, sample)`` triples) of the study given by ``source``.
+
+    BLAS is pinned to one thread.  The entry point of every engine's workers.
+    """
     study = _study(source)
     with _OneBlasThread():
         return [execute(study, Run(*r)) for r in runs]
 
 
 class _OneBlasThread:
-    """``threadpoolctl.threadpool_limits(1)`` when installed (the env vars are set too, for
-    libraries loaded later)."""
+    """``threadpoolctl.threadpool_limits(1)`` when installed.
+
+    The environment variables are set too, for libraries loaded later.
+    """
 
     def __enter__(self) -> None:
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):

@@ -1,6 +1,8 @@
-"""Where the tunings fail: the robust fraction (offset-free and within limits) per tuning
-against each drawn value (plant gains, time constants, dead times, disturbance levels,
-noise), so a report says *which* plants break a tuning, not only how many.
+"""Where the tunings fail: the robust fraction per tuning against each drawn value.
+
+The robust fraction (offset-free and within limits) per tuning against each drawn value
+(plant gains, time constants, dead times, disturbance levels, noise), so a report says
+*which* plants break a tuning, not only how many.
 
 A drawn column with at most six distinct values is grouped by value, any other by quartile.
 A run that failed (error, timeout, lost) counts as not robust.

@@ -62,8 +62,10 @@ class Store:
         self.fmt = table_format()
 
     def open(self, resume: bool) -> None:
-        """Create the folder; on ``resume`` check it holds the same study; else refuse one
-        that already holds rows."""
+        """Create the folder; on ``resume`` check it holds the same study.
+
+        Without ``resume``, refuse a folder that already holds rows.
+        """
         meta = self.out / "study.json"
         if meta.exists():
             found = json.loads(meta.read_text()).get("digest")
@@ -89,6 +91,7 @@ class Store:
         _atomic_write_text(meta, json.dumps(payload, indent=1))
 
     def has_rows(self) -> bool:
+        """True when the folder already holds rows (parts or a merged table)."""
         return any(self.parts.glob("part-*")) or any(self.out.glob("runs.*"))
 
     def write_part(self, rows: list[dict[str, Any]]) -> None:
@@ -152,8 +155,11 @@ class Store:
 
 
 def restore_dtypes(df: Any, study: Study) -> Any:
-    """Integer and boolean columns as such again where no row lacks them (rows of failed
-    runs have no metrics, and a table that held them reads back as floats and objects)."""
+    """Integer and boolean columns as such again where no row lacks them.
+
+    Rows of failed runs have no metrics, and a table that held them reads back as floats and
+    objects.
+    """
     ints = [*ID_COLUMNS[:4], "fallbacks", *STATUS_COLUMNS, *PATH_COLUMNS]
     ints += [k for k, values in study.grid.items() if all(type(v) is int for v in values)]
     for col in df.columns:

@@ -1,5 +1,7 @@
-"""A declarative study: the controller's model, a tuning grid, a distribution of real plants,
-a scenario and the metrics' settings, read from a TOML file (or a ``.py`` file).
+"""A declarative study, read from a TOML file (or a ``.py`` file).
+
+It holds the controller's model, a tuning grid, a distribution of real plants, a scenario
+and the metrics' settings.
 
 A study file (``examples/studies/paper_robustness.toml`` is a complete one)::
 
@@ -109,6 +111,7 @@ class Study:
 
     @property
     def dt(self) -> float:
+        """The sampling period of the model, in the model's time unit."""
         return float(self.model["dt"])
 
     @property
@@ -125,6 +128,7 @@ class Study:
 
     @property
     def n_runs(self) -> int:
+        """Number of runs: tunings times samples."""
         return len(self.tunings()) * self.samples
 
 

@@ -92,9 +92,11 @@ def closed_loop_matrix(mpc: Any, plant: ARXModel) -> np.ndarray:
 
 
 def _closed_loop_with_law(mpc: Any, plant: ARXModel) -> np.ndarray:
-    """:func:`closed_loop_matrix` for any history layout, from the exported LTI law
-    (:func:`ofmpc.lti.law_matrices`): state ``[y_k.., u_{k-1}.., c_k]`` with ``c_k``
-    the controller's committed history (its filter states included)."""
+    """:func:`closed_loop_matrix` for any history layout, from the exported LTI law.
+
+    The law is :func:`ofmpc.lti.law_matrices`: state ``[y_k.., u_{k-1}.., c_k]`` with ``c_k``
+    the controller's committed history (its filter states included).
+    """
     from ..lti import law_matrices
 
     if getattr(mpc, "limits", None) is not None:

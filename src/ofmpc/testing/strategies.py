@@ -147,8 +147,10 @@ def arx_models(
 
 @st.composite
 def noise_filters(draw: Any, *, max_order: int = 2, max_radius: float = 0.9) -> np.ndarray:
-    """Noise filters ``T = [1, t_1, ..., t_m]`` (:class:`~ofmpc.ARXModel`'s ``T``) with real
-    or complex roots of modulus ``<= max_radius``; shrinks to ``[1]`` (no filter)."""
+    """Noise filters ``T = [1, t_1, ..., t_m]`` (:class:`~ofmpc.ARXModel`'s ``T``).
+
+    With real or complex roots of modulus ``<= max_radius``; shrinks to ``[1]`` (no filter).
+    """
     m = draw(st.integers(0, max_order))
     return np.real(np.poly(draw(_poles(m, max_radius)))) if m else np.ones(1)
 
@@ -156,17 +158,21 @@ def noise_filters(draw: Any, *, max_order: int = 2, max_radius: float = 0.9) -> 
 def fractional_delays(
     max_samples: float = 3.0, per_sample: int = 20
 ) -> st.SearchStrategy[float]:
-    """Dead times in samples, whole or not, on a grid of ``1 / per_sample`` of a sample (so
-    that a fine-step simulation at ``dt / per_sample`` can check them exactly)."""
+    """Dead times in samples, whole or not, on a grid of ``1 / per_sample`` of a sample.
+
+    The grid is such (so that a fine-step simulation at ``dt / per_sample`` can check them exactly).
+    """
     top = int(round(max_samples * per_sample))
     return st.integers(0, top).map(lambda i: i / per_sample)
 
 
 @st.composite
 def continuous_systems(draw: Any, *, max_order: int = 3, max_rate: float = 5.0) -> Any:
-    """Stable, strictly proper continuous SISO ``control.TransferFunction``s with real or
-    complex poles of real part in ``[-max_rate, -0.2]`` and a random numerator of lower
-    degree (python-control is imported only here)."""
+    """Stable, strictly proper continuous SISO systems (``control.TransferFunction``).
+
+    With real or complex poles of real part in ``[-max_rate, -0.2]`` and a random numerator of lower
+    degree (python-control is imported only here).
+    """
     import control
 
     n = draw(st.integers(1, max_order))
@@ -192,11 +198,14 @@ def input_sequences(nu: int, length: int, max_abs: float = 1.0) -> st.SearchStra
 
 # -- tunings --------------------------------------------------------------------------------
 def settling_horizon(model: ARXModel, tol: float, cap: int = 400) -> int:
-    """The smallest ``N`` from which the step responses stay within ``tol`` of the
-    steady-state gain (``||S_j - K||_2 <= tol ||K||_2`` for ``j >= N``, up to ``cap``).
+    """The smallest ``N`` from which the step responses stay within ``tol`` of the gain.
+
+    That is, ``||S_j - K||_2 <= tol ||K||_2`` for ``j >= N`` with ``K`` the steady-state gain,
+    up to ``cap``.
 
     A horizon shorter than that can see an input act the wrong way (an inverse response)
-    or too weakly; with limits active such a controller can lock at an offset."""
+    or too weakly; with limits active such a controller can lock at an offset.
+    """
     K = model.dcgain()
     S = np.stack([model.simulate(np.tile(e, (cap + 1, 1))) for e in np.eye(model.nu)], axis=2)
     err = np.linalg.norm(S - K, ord=2, axis=(1, 2)) > tol * np.linalg.norm(K, 2)
@@ -214,9 +223,11 @@ def horizons(
     max_No: int = 2,
     min_N: int = 2,
 ) -> Horizons:
-    """``(N, Nu, No)`` valid together: ``1 <= Nu <= N``, ``0 <= No < N``, ``N >= min_N``;
-    with a model, the weighted outputs ``k+No+1 .. k+N`` include at least two the plan can
-    move (``N - No >= dead time + 2``)."""
+    """``(N, Nu, No)`` valid together: ``1 <= Nu <= N``, ``0 <= No < N``, ``N >= min_N``.
+
+    With a model, the weighted outputs ``k+No+1 .. k+N`` include at least two the plan can
+    move (``N - No >= dead time + 2``).
+    """
     lead = 2 + (dead_time(model) if model is not None else 0)
     N = draw(st.integers(max(lead, min_N), max(lead, min_N, max_N)))
     Nu = draw(st.integers(1, N if max_Nu is None else max(1, min(N, max_Nu))))
@@ -226,8 +237,10 @@ def horizons(
 
 @st.composite
 def weights(draw: Any, ny: int, nu: int, *, per_channel: bool = True) -> Weights:
-    """``Qy`` in ``[0.5, 2]`` and ``Qu`` in ``[0.05, 2]``, scalars or per-channel vectors
-    (least-squares factors, as the controller takes them)."""
+    """``Qy`` in ``[0.5, 2]`` and ``Qu`` in ``[0.05, 2]``, scalars or per-channel vectors.
+
+    They are (least-squares factors, as the controller takes them).
+    """
 
     def one(size: int, lo: float, hi: float) -> st.SearchStrategy[Any]:
         scalar = _floats(lo, hi)
@@ -248,12 +261,14 @@ def tunings(
     max_radius: float = 0.9,
     settle: float | None = None,
 ) -> Tuning:
-    """Horizons and weights whose unconstrained closed loop with ``model`` itself has a
-    spectral radius ``<= max_radius`` (input-null-space directions aside, see
+    """Horizons and weights whose unconstrained closed loop with ``model`` is stable.
+
+    Its spectral radius is ``<= max_radius`` (input-null-space directions aside, see
     :func:`~ofmpc.testing.analysis.closed_loop_radius`).  A drawn ``Qu`` that does not
     stabilise is raised (x4, three times) before the draw is rejected.  With ``settle``,
     ``N`` is at least :func:`settling_horizon` ``(model, settle)`` (``max_N`` grows to it):
-    what offset-free tracking *with active limits* needs."""
+    what offset-free tracking *with active limits* needs.
+    """
     min_N = 2 if settle is None else settling_horizon(model, settle)
     max_N = max(max_N, min_N)
     h = draw(horizons(model, max_N=max_N, max_Nu=max_Nu, max_No=max_No, min_N=min_N))
@@ -330,17 +345,21 @@ def _piecewise(
 def references(
     ny: int, steps: int | None = None, *, max_abs: float = 1.0, max_changes: int = 2
 ) -> st.SearchStrategy[np.ndarray]:
-    """A constant reference ``(ny,)``, or with ``steps`` a piecewise-constant one of shape
-    ``(steps, ny)`` (per-sample values, as :func:`ofmpc.simulate` takes them) whose last
-    change is in the first half of the run."""
+    """A constant reference ``(ny,)``, or with ``steps`` a piecewise-constant one.
+
+    The latter has shape ``(steps, ny)`` (per-sample values, as :func:`ofmpc.simulate` takes
+    them) and its last change is in the first half of the run.
+    """
     return _piecewise(ny, steps, max_abs, max_changes, start_zero=False)
 
 
 def disturbances(
     size: int, steps: int | None = None, *, max_abs: float = 0.3, max_changes: int = 1
 ) -> st.SearchStrategy[np.ndarray]:
-    """A constant disturbance ``(size,)``, or with ``steps`` steps from zero (shape
-    ``(steps, size)``) in the first half of the run."""
+    """A constant disturbance ``(size,)``, or with ``steps`` steps from zero.
+
+    The steps (shape ``(steps, size)``) fall in the first half of the run.
+    """
     return _piecewise(size, steps, max_abs, max_changes, start_zero=True)
 
 
@@ -432,11 +451,13 @@ def scenarios(
     settle: float | None = None,
     noise_filter: bool = False,
 ) -> Scenario:
-    """Closed-loop set-ups: model, stabilising tuning, a (mismatched) plant, reference and
-    disturbances, and limits of the given ``kinds`` that allow every steady state the
-    run passes through (and the start).  ``settle`` is passed to :func:`tunings`.
-    ``constant_signals`` draws constants instead of
-    piecewise-constant signals; ``noise_filter`` gives the model a noise filter ``T``."""
+    """Closed-loop set-ups: model, tuning, plant, reference, disturbances and limits.
+
+    A stabilising tuning, a (mismatched) plant, reference and disturbances, and limits of the
+    given ``kinds`` that allow every steady state the run passes through (and the start).
+    ``settle`` is passed to :func:`tunings`. ``constant_signals`` draws constants instead of
+    piecewise-constant signals; ``noise_filter`` gives the model a noise filter ``T``.
+    """
     model = draw(arx_models(ny=ny, nu=nu, max_order=max_order, max_delay=max_delay,
                             noise_filter=noise_filter))
     tuning = draw(tunings(model, form=form, max_radius=max_radius, settle=settle))
