@@ -8,12 +8,13 @@ from __future__ import annotations
 import math
 import numbers
 import reprlib
-from collections.abc import Sequence
+import sys
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from .exceptions import ConfigurationError, DimensionError, NonFiniteError
+from .exceptions import ConfigurationError, DimensionError, InvalidOptionError, NonFiniteError
 
 #: Largest magnitude accepted for a run-time signal (measurement, reference, applied
 #: input): the squares of larger values overflow double precision, so a step could not
@@ -45,6 +46,72 @@ def all_bounded(arr: np.ndarray) -> bool:
 def bounded_scalar(value: float | int) -> bool:
     """:func:`all_bounded` for a Python ``float`` or ``int`` (huge ints do not overflow)."""
     return -MAX_ABS <= value <= MAX_ABS
+
+
+def is_control_system(value: Any) -> bool:
+    """True when ``value`` is a python-control system (``TransferFunction``, ``StateSpace``).
+
+    python-control is not imported here: an object of it exists only once it was imported.
+    """
+    control = sys.modules.get("control")
+    lti = getattr(control, "LTI", None) if control is not None else None
+    return lti is not None and isinstance(value, lti)
+
+
+def from_control_hint(system: Any) -> str:
+    """The advice for a python-control ``system`` given where an ``ARXModel`` belongs.
+
+    Parameters
+    ----------
+    system
+        The python-control system the user passed.
+
+    Returns
+    -------
+    str
+        A sentence naming :meth:`ofmpc.ARXModel.from_control`, with the system's sampling
+        period where it has one.
+    """
+    dt = getattr(system, "dt", None)
+    discrete = isinstance(dt, (int, float)) and not isinstance(dt, bool) and dt > 0
+    call = "ofmpc.ARXModel.from_control(sys)" if discrete else (
+        "ofmpc.ARXModel.from_control(sys, dt=...)")
+    how = (f"it is sampled at its dt={dt!r}" if discrete
+           else "give dt, the sampling period of the zero-order hold")
+    return (f"a python-control {type(system).__name__} is not an ofmpc.ARXModel; convert it "
+            f"with {call} ({how})")
+
+
+#: Names of the horizons in MATLAB's ``mpc`` and in GPC texts, with the name ofmpc uses.
+HORIZON_ALIASES = {
+    "Np": "N", "PredictionHorizon": "N", "N2": "N", "Hp": "N",
+    "Nc": "Nu", "ControlHorizon": "Nu", "Hc": "Nu",
+}
+
+
+def check_horizon_aliases(options: Mapping[str, Any], where: str = "MPC") -> None:
+    """Refuse a horizon given under another tool's name, naming ofmpc's.
+
+    Parameters
+    ----------
+    options
+        The keyword arguments that are not ofmpc's own names.
+    where
+        The callee, for the message.
+
+    Raises
+    ------
+    InvalidOptionError
+        For a name in :data:`HORIZON_ALIASES` (``Np=10``: "use N=10").
+    """
+    for name, value in options.items():
+        ours = HORIZON_ALIASES.get(name)
+        if ours is not None:
+            what = "prediction horizon" if ours == "N" else "control horizon"
+            raise InvalidOptionError(
+                f"{where}: unknown option {name!r}; the {what} is {ours} here (as in the "
+                f"paper): {where}(model, {ours}={value!r})"
+            )
 
 
 def _is_real(x: Any) -> bool:

@@ -45,7 +45,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from ._validation import as_float_array, positive_int
+from ._validation import as_float_array, from_control_hint, is_control_system, positive_int
 from .controller import MPC, StepInfo
 from .exceptions import ConfigurationError, MeasurementError
 from .identification import RLSEstimator, prbs
@@ -174,8 +174,9 @@ class AdaptiveMPC:
                  stability_margin: float | None = 0.0, excitation: Excitation | None = None,
                  **mpc_options: Any) -> None:
         if model is not None and not isinstance(model, ARXModel):
+            hint = f"; {from_control_hint(model)}" if is_control_system(model) else ""
             raise ConfigurationError(
-                f"model: expected an ofmpc.ARXModel or None, found {type(model).__name__}"
+                f"model: expected an ofmpc.ARXModel or None, found {type(model).__name__}{hint}"
             )
         if model is None:
             if excitation is None or dt is None:

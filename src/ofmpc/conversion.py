@@ -106,7 +106,9 @@ def _resolve_dt(sys: control.LTI, dt: object, name: str = "sys") -> tuple[float,
         if not math.isclose(value, sys_dt, rel_tol=1e-12, abs_tol=0.0):
             raise ConfigurationError(
                 f"dt={value!r} does not match the sampling period of the discrete {name} "
-                f"(sys.dt={sys_dt!r}); give dt=None or the same value"
+                f"(sys.dt={sys_dt!r}): leave dt out to use sys.dt={sys_dt!r}; a discrete "
+                f"system is not resampled, so for another period give {name} in continuous "
+                f"time (it is then discretised exactly at dt)"
             )
         return value, False
     raise ConfigurationError(

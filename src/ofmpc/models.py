@@ -17,7 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import as_float_array, finite, positive_float
+from ._validation import (
+    as_float_array,
+    finite,
+    from_control_hint,
+    is_control_system,
+    positive_float,
+)
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError
 
 
@@ -83,6 +89,9 @@ class ARXModel:
         time_unit: str = "s",
         T: Sequence[float] | np.ndarray | None = None,
     ) -> None:
+        for value in (a, b, A, B):
+            if is_control_system(value):
+                raise ConfigurationError(f"ARXModel: {from_control_hint(value)}")
         siso = a is not None or b is not None
         mimo = A is not None or B is not None
         if siso and mimo:

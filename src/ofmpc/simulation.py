@@ -8,7 +8,7 @@ from typing import Any
 import control
 import numpy as np
 
-from ._validation import as_float_array, finite, positive_int
+from ._validation import as_float_array, finite, from_control_hint, positive_int
 from .exceptions import ConfigurationError, DimensionError
 from .limits import Limits
 from .models import ARXModel
@@ -186,7 +186,13 @@ def _check_controller(controller: Any) -> None:
         return
     found = type(controller).__name__
     hint = ""
-    if isinstance(controller, (ARXModel, control.LTI)) or hasattr(controller, "advance"):
+    if isinstance(controller, control.LTI):
+        hint = (
+            f"; the first argument is the controller, built on a model: "
+            f"{from_control_hint(controller)}, then "
+            "simulate(ofmpc.MPC(model, N=...), plant, steps)"
+        )
+    elif isinstance(controller, ARXModel) or hasattr(controller, "advance"):
         hint = (
             "; the first argument is the controller, the second the plant: "
             "simulate(ofmpc.MPC(model, N=...), plant, steps)"

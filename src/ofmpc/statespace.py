@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ._validation import as_float_array, finite, positive_float, positive_int
+from ._validation import as_float_array, finite, is_control_system, positive_float, positive_int
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError, MeasurementError
 
 #: Largest spectral radius of the observer error matrix (I - L C) A that is accepted.
@@ -86,6 +86,11 @@ class StateSpaceModel:
 
     def __init__(self, A: Any, B: Any, C: Any, dt: float = 1.0, *, observer: Any = "kalman",
                  process_noise: Any = None, measurement_noise: Any = None) -> None:
+        if is_control_system(A):
+            raise ConfigurationError(
+                f"StateSpaceModel: a python-control {type(A).__name__} is not a matrix A; "
+                "convert it with ofmpc.StateSpaceModel.from_control(sys, dt=...)"
+            )
         A_arr = finite(_matrix(A, "A"), "A")
         nx = A_arr.shape[0]
         if A_arr.shape != (nx, nx) or nx == 0:
