@@ -21,9 +21,9 @@ estimates that multiplier on the nominal transient to ``w`` and warns when
 
 **Hard output limits** (``y_hard=True``, or per output): the rows carry no slack.  When
 no plan meets them (a QP that is infeasible, or a solver that cannot solve it), the
-controller climbs a documented *relaxation ladder*: rung ``"hard"`` (as configured), then
-rung ``"soft"`` (the same limits with slacks and the exact penalty), then the fallback;
-``MPC.last.rung`` says which rung gave the plan.
+controller climbs a documented *relaxation ladder*: rung ``"configured"`` (the limits as
+given), then rung ``"softened"`` (the same limits with slacks and the exact penalty), then
+the fallback; ``MPC.last.rung`` says which rung gave the plan.
 """
 
 from __future__ import annotations
