@@ -1,4 +1,4 @@
-"""Adaptive operation: online identification feeding the predictor (the paper, Sec. VI).
+r"""Adaptive operation: online identification feeding the predictor (the paper, Sec. VI).
 
 :class:`AdaptiveMPC` wraps an :class:`~ofmpc.MPC` (composition) and an
 :class:`~ofmpc.identification.RLSEstimator`.  Each step the estimator takes the measured
@@ -8,8 +8,8 @@ response over the prediction horizon**,
 
 .. math::
 
-    \\delta = \\frac{\\| S_{new} - S_{used} \\|_F}{\\| S_{used} \\|_F}, \\qquad
-    S = [s_1; \\dots; s_N], \\; s_j = \\text{output at } k+j \\text{ after a unit step at } k
+    \delta = \frac{\| S_{new} - S_{used} \|_F}{\| S_{used} \|_F}, \qquad
+    S = [s_1; \dots; s_N], \; s_j = \text{output at } k+j \text{ after a unit step at } k
 
 ``S`` is the first block column of ``G`` (eq. (19)): exactly what the controller's
 plans depend on over its horizon.  Only when ``delta > change_tol`` (and the estimate
@@ -45,7 +45,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from ._validation import as_float_array, positive_int
+from ._validation import as_float_array, from_control_hint, is_control_system, positive_int
 from .controller import MPC, StepInfo
 from .exceptions import ConfigurationError, MeasurementError
 from .identification import RLSEstimator, prbs
@@ -174,8 +174,9 @@ class AdaptiveMPC:
                  stability_margin: float | None = 0.0, excitation: Excitation | None = None,
                  **mpc_options: Any) -> None:
         if model is not None and not isinstance(model, ARXModel):
+            hint = f"; {from_control_hint(model)}" if is_control_system(model) else ""
             raise ConfigurationError(
-                f"model: expected an ofmpc.ARXModel or None, found {type(model).__name__}"
+                f"model: expected an ofmpc.ARXModel or None, found {type(model).__name__}{hint}"
             )
         if model is None:
             if excitation is None or dt is None:
@@ -244,14 +245,17 @@ class AdaptiveMPC:
 
     @property
     def phase(self) -> str:
+        """``"identification"`` while the model is being identified, then ``"control"``."""
         return "identification" if self.mpc is None else "control"
 
     @property
     def u_prev(self) -> np.ndarray:
+        """The last applied input :math:`u_{k-1}`, shape ``(nu,)`` (a copy)."""
         return self._u_prev.copy()
 
     @property
     def Nu(self) -> int:
+        """Control horizon: the inner controller's, or the one it will be built with."""
         return self.mpc.Nu if self.mpc is not None else int(self._mpc_args["Nu"] or self.N)
 
     # -- the step -------------------------------------------------------------------------
