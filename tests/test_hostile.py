@@ -8,6 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
+import ofmpc.solvers
 from ofmpc import MPC, ARXModel, Limits, Status
 from ofmpc.exceptions import ConfigurationError, InvalidOptionError, MeasurementError
 from ofmpc.solvers import available_backends, get_backend
@@ -168,3 +169,9 @@ def test_every_daqp_exit_flag_is_mapped():
 
     for flag in (1, 2, -1, -2, -3, -4, -5, -6, -7, -8):
         assert flag in daqp_._STATUS
+
+
+def test_the_notes_the_budget_error_points_to_exist():
+    notes = ofmpc.solvers.backend_notes()
+    if "proxsuite" in available_backends():
+        assert "proxsuite" in notes and notes["proxsuite"]
