@@ -31,7 +31,7 @@ PAPER = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
 
 # -- the mutants ------------------------------------------------------------------------
 def _no_verification(mp: pytest.MonkeyPatch) -> None:
-    def accept(self, x, g, l, u):  # noqa: E741
+    def accept(self, x, g, l, u, duals=None):  # noqa: E741
         return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
     mp.setattr(ActiveSetCheck, "refine", accept)
 

@@ -518,7 +518,7 @@ class MPC:
             return None, sol.status, raw
         if x.shape != (P.nz,) or not np.isfinite(x).all():
             return None, status, f"{raw} (verification: the plan is not a finite vector)"
-        verdict = rung.check.refine(x, P.g, P.l, P.u)
+        verdict = rung.check.refine(x, P.g, P.l, P.u, (sol.y_box, sol.y_rows))
         if not verdict.ok:
             return None, status, f"{raw}; optimality check: {verdict.reason}"
         return verdict, Status.OPTIMAL, raw
@@ -760,21 +760,15 @@ def _scaled_solve(backend: Backend, P: Problem, warm: np.ndarray | None,
     power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
     QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
     them.  The point (and a stopped solve's last iterate) comes back in the QP's units."""
-    size = max(float(np.abs(P.g).max(initial=0.0)), _finite_max(P.l), _finite_max(P.u),
-               _finite_max(P.lb), _finite_max(P.ub))
-    if not size > _SCALE_FROM:
-        return backend.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm, time_limit=budget)
+    size = P.data_scale()
+    if not size > _SCALE_FROM:  # the vectors are the library's own: the trusted entry
+        return backend.solve_trusted(P.g, P.l, P.u, P.lb, P.ub, warm, budget)
     s = 2.0 ** math.frexp(size)[1]
-    sol = backend.solve(P.g / s, P.l / s, P.u / s, P.lb / s, P.ub / s,
-                        warm_start=None if warm is None else warm / s, time_limit=budget)
+    sol = backend.solve_trusted(P.g / s, P.l / s, P.u / s, P.lb / s, P.ub / s,
+                                None if warm is None else warm / s, budget)
     cand = None if sol.candidate is None else sol.candidate * s
     return Solution(x=sol.x * s, status=sol.status, raw_status=f"{sol.raw_status} (scaled 1/{s:g})",
                     iterations=sol.iterations, solve_time=sol.solve_time, candidate=cand)
-
-
-def _finite_max(v: np.ndarray) -> float:
-    a = np.abs(v)
-    return float(a[a < np.inf].max(initial=0.0))
 
 
 def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:

@@ -199,6 +199,11 @@ class Problem:
         m = self.C.shape[0]
         self._lu = np.concatenate([self.l0, self.u0])
         self.l, self.u = self._lu[:m], self._lu[m:]
+        # the data scale of a step (controller._scaled_solve): the box is constant, the
+        # finite row bounds are found at these indices of [l; u] (their pattern is fixed)
+        self._lu_finite = np.flatnonzero(np.isfinite(self._lu))
+        box = np.abs(np.concatenate([self.lb, self.ub]))
+        self._box_scale = float(box[box < inf].max(initial=0.0))
         self._verify_hard = self._verification_rows(self.m_hard)
         self._verify_all = self._verification_rows(m)
         self.has_constraints = bool(
@@ -378,6 +383,13 @@ class Problem:
         if worst != worst:  # NaN: a non-finite z
             return float("inf")
         return max(worst, 0.0)
+
+    def data_scale(self) -> float:
+        """The largest magnitude among this step's ``g`` and finite bounds."""
+        size = max(float(np.abs(self.g).max(initial=0.0)), self._box_scale)
+        if self._lu_finite.size:
+            size = max(size, float(np.abs(self._lu.take(self._lu_finite)).max()))
+        return size
 
     def first_move_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on the first increment ``du_k`` implied by the hard limits at ``u_prev``.

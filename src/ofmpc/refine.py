@@ -33,6 +33,7 @@ An accepted plan is then the QP's optimum to rounding, whatever the solver's acc
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -102,6 +103,10 @@ class ActiveSetCheck:
         Active-set corrections tried before the plan is rejected.
     """
 
+    #: Keep the affine map of each active set met (False: every step the general way;
+    #: the tests compare the two).
+    use_maps = True
+
     def __init__(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                  L: np.ndarray, tol: float = 1e-9, active_tol: float = 1e-6,
                  max_changes: int = 4) -> None:
@@ -110,39 +115,124 @@ class ActiveSetCheck:
         self.H = H
         self.rows = np.ascontiguousarray(np.vstack([np.eye(nz)[box], C]))
         self.nb = box.size
+        self._box = box
         self._lb, self._ub = lb[box], ub[box]
         self.L = np.asfortranarray(L)
         self.W = np.ascontiguousarray(
             scipy.linalg.solve_triangular(L, self.rows.T, lower=True))  # L^{-1} C^T
         self.tol, self.active_tol, self.max_changes = tol, active_tol, max_changes
+        nr = self.rows.shape[0]
+        # per-step scratch: the bounds of every row as [hi; lo] (box part constant), and
+        # the rows and H stacked for one product per candidate
+        self._b = np.empty((2, nr))
+        self._b[0, : self.nb], self._b[1, : self.nb] = self._ub, self._lb
+        self._sgn = np.array([[1.0], [-1.0]])
+        self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
+        self._Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
+        self._maps: dict[bytes, _Map | None] = {}
+        self._map_bytes = 0
 
     def bounds(self, l: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """This step's bounds of every row (box rows first)."""
         return np.concatenate([self._lb, l]), np.concatenate([self._ub, u])
 
-    def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray) -> Verdict:
-        """Refine the solver's point ``x`` on its active set and verify the KKT conditions."""
-        lo, hi = self.bounds(l, u)
-        slo, shi = np.maximum(1.0, np.abs(lo)), np.maximum(1.0, np.abs(hi))
-        slo[~np.isfinite(slo)] = 1.0
-        shi[~np.isfinite(shi)] = 1.0
-        r = self.rows @ x
-        at_hi = hi - r <= self.active_tol * shi
-        at_lo = r - lo <= self.active_tol * slo
-        equal = lo == hi
-        # side: +1 upper bound active, -1 lower, 2 equality (free sign), 0 inactive
-        side = np.where(equal, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
+    def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray,
+               duals: tuple[Any, Any] | None = None) -> Verdict:
+        """Refine the solver's point ``x`` on its active set and verify the KKT conditions.
+
+        ``duals``: the solver's multipliers ``(y_box, y_rows)`` of the bounds and the rows
+        (the convention of :mod:`ofmpc.solvers.kkt`), when it gave them: where the search
+        from the active set read from ``x`` fails, the one their signs show is tried too
+        (a point a little off the optimum misreads rows near their bounds).
+
+        The equality-constrained optimum on an active set is an affine map of ``(g, d)``
+        (``d`` the active bounds); the map of each active set met is computed once and
+        kept (:class:`_Map`), so a step whose guess proves right costs a few products.
+        Any candidate the map gives that fails a check goes the general way below, which
+        gives the same answer as without the map (to rounding).
+        """
+        b, nb = self._b, self.nb
+        b[0, nb:] = u
+        b[1, nb:] = l
+        # max(1, |bound|); an infinite bound's 1e300 acts as 1 does: its distance is inf
+        scale = np.abs(b)
+        np.maximum(scale, 1.0, out=scale)
+        np.minimum(scale, 1e300, out=scale)
+        gap = b - self.rows @ x
+        gap *= self._sgn
+        act = gap <= self.active_tol * scale  # [hi - r; r - lo] <= active_tol * scale
+        equal = b[0] == b[1]
+        verdict = self._mapped(act, equal, x, g, b, scale)
+        if verdict is not None:
+            return verdict
+        lo, hi, slo, shi = b[1], b[0], scale[1], scale[0]
         t, info = dtrtrs(self.L, g, lower=1)
         if info != 0:
             return Verdict(None, False, "singular factor", np.inf, np.inf, np.inf, 0, 0)
         gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
-        last = (np.inf, np.inf, np.inf)
+        # side: +1 upper bound active, -1 lower, 2 equality (free sign), 0 inactive
+        side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
+        found, last, side = self._search(side, t, x, g, lo, hi, slo, shi, gscale)
+        if found is not None:
+            return found
+        if isinstance(last, Verdict):  # a singular system or a stationarity failure
+            return last
+        y = self._row_duals(duals)
+        if y is not None:
+            small = 1e-9 * gscale
+            by_dual = np.array([y > small, y < -small])
+            if not (by_dual == act).all():
+                verdict = self._mapped(by_dual, equal, x, g, b, scale)
+                if verdict is not None:
+                    return verdict
+                side_d = np.where(equal, 2, np.where(by_dual[0], 1, np.where(by_dual[1], -1, 0)))
+                found, _, _ = self._search(side_d, t, x, g, lo, hi, slo, shi, gscale)
+                if found is not None:
+                    return found
+        direct = self._verify_point(x, g, lo, hi, slo, shi, gscale)
+        if direct is not None:  # the solver's own point, proved optimal as it is
+            return direct
+        primal, dual, stat = last
+        return Verdict(None, False,
+                       f"no verified optimum after {self.max_changes} active-set corrections "
+                       f"(primal {primal:.3g}, dual {dual:.3g})", primal, dual, stat,
+                       self.max_changes, int(np.count_nonzero(side)))
+
+    def _row_duals(self, duals: tuple[Any, Any] | None) -> np.ndarray | None:
+        """The solver's duals of every row (box rows first), or None."""
+        if duals is None:
+            return None
+        y_box, y_rows = duals
+        if y_box is None or y_rows is None:
+            return None
+        y_box, y_rows = np.asarray(y_box, dtype=float), np.asarray(y_rows, dtype=float)
+        nz, m = self.L.shape[0], self.rows.shape[0] - self.nb
+        if y_box.shape != (nz,) or y_rows.shape != (m,):
+            return None
+        out = np.concatenate([y_box[self._box], y_rows])
+        return out if np.isfinite(out).all() else None
+
+    def _mapped(self, act: np.ndarray, equal: np.ndarray, x: np.ndarray, g: np.ndarray,
+                b: np.ndarray, scale: np.ndarray) -> Verdict | None:
+        """The verdict of the kept map of this active set, when it proves optimal."""
+        if not self.use_maps:
+            return None
+        key = act.tobytes() + equal.tobytes()
+        cached = self._maps[key] if key in self._maps else self._map(act, equal)
+        return None if cached is None else cached.verdict(self, x, g, b, scale)
+
+    def _search(self, side: np.ndarray, t: np.ndarray, x: np.ndarray, g: np.ndarray,
+                lo: np.ndarray, hi: np.ndarray, slo: np.ndarray, shi: np.ndarray,
+                gscale: float) -> tuple[Verdict | None, Any, np.ndarray]:  # noqa: PLR0913
+        """Steps 2-5 of the module docstring from the guess ``side``: ``(accepted verdict
+        or None, the last residuals or a rejecting verdict, the last side)``."""
+        last: tuple[float, float, float] = (np.inf, np.inf, np.inf)
         for changes in range(self.max_changes + 1):
             A = np.nonzero(side)[0]
             z, lam = self._solve(t, A, side[A], lo, hi)
             if z is None:
-                return Verdict(None, False, "the active set's system is singular", *last,
-                               changes, A.size)
+                return None, Verdict(None, False, "the active set's system is singular",
+                                     *last, changes, A.size), side
             rz = self.rows @ z
             v_hi = (rz - hi) / shi
             v_lo = (lo - rz) / slo
@@ -162,11 +252,12 @@ class ActiveSetCheck:
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
-                    return Verdict(None, False, f"stationarity residual {stat:.3g}", *last,
-                                   changes, A.size)
+                    return None, Verdict(None, False, f"stationarity residual {stat:.3g}",
+                                         *last, changes, A.size), side
                 moved = float(np.abs(z - x).max(initial=0.0)) / max(
                     1.0, float(np.abs(z).max(initial=0.0)))
-                return Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam)
+                return (Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam),
+                        last, side)
             # correct the active set: violated rows enter; when none is, the row with the
             # most wrong-signed multiplier leaves
             enter_hi = (v_hi > self.tol) & (side != 2)
@@ -176,13 +267,19 @@ class ActiveSetCheck:
                 side[enter_lo] = -1
             else:
                 side[A[int(np.argmax(wrong))]] = 0
-        direct = self._verify_point(x, g, lo, hi, slo, shi, gscale)
-        if direct is not None:  # the solver's own point, proved optimal as it is
-            return direct
-        return Verdict(None, False,
-                       f"no verified optimum after {self.max_changes} active-set corrections "
-                       f"(primal {last[0]:.3g}, dual {last[1]:.3g})", *last,
-                       self.max_changes, int(np.count_nonzero(side)))
+        return None, last, side
+
+    def _map(self, act: np.ndarray, equal: np.ndarray) -> _Map | None:
+        """The affine map of the active set ``(act, equal)`` (None when its system is
+        ill-conditioned: that set always goes the general way), kept for later steps."""
+        side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
+        made = _Map.build(self, side)
+        if self._map_bytes > _MAP_BUDGET:  # a bounded memory: start afresh
+            self._maps.clear()
+            self._map_bytes = 0
+        self._maps[act.tobytes() + equal.tobytes()] = made
+        self._map_bytes += 0 if made is None else made.nbytes
+        return made
 
     def _verify_point(self, x: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                       slo: np.ndarray, shi: np.ndarray, gscale: float) -> Verdict | None:
@@ -245,3 +342,88 @@ class ActiveSetCheck:
         if info != 0 or not np.isfinite(z).all():
             return None, lam
         return -z, lam
+
+
+_MAX = np.maximum.reduce
+
+#: Memory kept for the maps of the active sets met (bytes); beyond it they are rebuilt.
+_MAP_BUDGET = 16 * 2**20
+
+#: Largest condition number of an active set's system ``Y^T Y`` whose map is kept.
+_MAP_COND = 1e8
+
+
+class _Map:
+    """The equality-constrained optimum on one active set as an affine map.
+
+    With ``t = L^{-1} g``, ``Y = L^{-1} C_A^T`` and ``S = Y^T Y`` (:meth:`ActiveSetCheck._solve`):
+    ``lambda = -S^{-1} (d + Y^T t)`` and ``z = -L^{-T} (t + Y lambda)``, so
+    ``[z; lambda] = K [g; d]`` with ``K`` computed once per active set.  Its candidate is
+    judged by the same primal, dual and stationarity tests as the general way.
+    """
+
+    __slots__ = ("K", "gd", "take", "wsign", "RAT", "A", "rows", "nz", "nbytes")
+
+    def __init__(self, K: np.ndarray, take: np.ndarray, wsign: np.ndarray, RAT: np.ndarray,
+                 A: np.ndarray, rows: np.ndarray) -> None:
+        self.K, self.take, self.wsign, self.RAT, self.A, self.rows = K, take, wsign, RAT, A, rows
+        self.nz = K.shape[1] - A.size
+        self.gd = np.empty(K.shape[1])
+        self.nbytes = K.nbytes + RAT.nbytes
+
+    @classmethod
+    def build(cls, check: ActiveSetCheck, side: np.ndarray) -> _Map | None:
+        A = np.nonzero(side)[0]
+        sA = side[A]
+        nr = check.rows.shape[0]
+        Linv = check._Linv
+        if A.size:
+            Y = check.W[:, A]
+            S = Y.T @ Y
+            if not np.isfinite(S).all() or np.linalg.cond(S) > _MAP_COND:
+                return None
+            Sinv = np.linalg.inv(S)
+            Lg = -Sinv @ (Y.T @ Linv)
+            Ld = -Sinv
+            Zg = -Linv.T @ (Linv + Y @ Lg)
+            Zd = -Linv.T @ (Y @ Ld)
+            K = np.block([[Zg, Zd], [Lg, Ld]])
+        else:
+            K = -Linv.T @ Linv
+        if not np.isfinite(K).all():
+            return None
+        # d: the active bound of each row, the lower one where only it is met
+        take = np.where(sA == -1, nr + A, A)
+        wsign = np.where(sA == 1, -1.0, np.where(sA == -1, 1.0, 0.0))
+        RAT = np.ascontiguousarray(check.rows[A].T)
+        rows = A - check.nb
+        rows.flags.writeable = False  # shared by the verdicts of this set
+        return cls(np.ascontiguousarray(K), take, wsign, RAT, A, rows)
+
+    def verdict(self, check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, b: np.ndarray,
+                scale: np.ndarray) -> Verdict | None:
+        """The accepted candidate of this set, or None (then the general way decides)."""
+        nz, gd, tol = self.nz, self.gd, check.tol
+        gd[:nz] = g
+        gd[nz:] = b.reshape(-1)[self.take]
+        out = self.K @ gd
+        z, lam = out[:nz], out[nz:]
+        rh = check._RH @ z
+        nr = check.rows.shape[0]
+        v = rh[:nr] - b
+        v *= check._sgn
+        v /= scale  # [(rz - hi)/shi; (lo - rz)/slo]
+        primal = max(_MAX(v, axis=None, initial=0.0), 0.0)
+        gscale = max(1.0, _MAX(np.abs(g), initial=0.0))
+        dual = max(_MAX(self.wsign * lam, initial=0.0) / gscale, 0.0)
+        if primal > tol or dual > tol:
+            return None
+        Hz = rh[nr:]
+        grad = Hz + g
+        grad += self.RAT @ lam
+        stat = _MAX(np.abs(grad), initial=0.0) / max(gscale, _MAX(np.abs(Hz), initial=0.0))
+        if stat > tol:
+            return None
+        moved = _MAX(np.abs(z - x), initial=0.0) / max(1.0, _MAX(np.abs(z), initial=0.0))
+        return Verdict(z, True, "", float(primal), float(dual), float(stat), 0, self.A.size,
+                       float(moved), self.rows, lam)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 import itertools
+import math
 import time
 import weakref
 from abc import ABC, abstractmethod
@@ -348,6 +349,40 @@ class Backend(ABC):
             sol = replace(sol, status=Status.INACCURATE,
                           raw_status=f"{sol.raw_status} (verification: residuals above the layer's "
                           f"accuracy {ACCURACY:g}: worst {worst})")
+        return sol
+
+    def solve_trusted(self, g: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741
+                      lb: np.ndarray, ub: np.ndarray, warm_start: np.ndarray | None = None,
+                      time_limit: float | None = None) -> Solution:
+        """:meth:`solve` for vectors the library built itself (the MPC controller's step).
+
+        Their shapes, finiteness and ordering (``l <= u``) hold by construction, so a
+        backend may skip re-validating them, computing the objective and attaching the
+        step's data: the caller judges the point itself (:mod:`ofmpc.refine`).  Every
+        other rule of :meth:`solve` holds: an "infeasible" without a checked certificate
+        comes back INACCURATE, and with ``verify`` on the residuals are checked.  This
+        default is :meth:`solve`; backends with a leaner route override it.
+        """
+        return self.solve(g, l, u, lb, ub, warm_start=warm_start, time_limit=time_limit)
+
+    def _lean(self, x: Any, status: Status, raw: str, iterations: int, t: float,
+              step: tuple[Any, ...], y_rows: Any = None, y_box: Any = None) -> Solution:
+        """The :class:`Solution` of a trusted solve (:meth:`solve_trusted`): an OPTIMAL or
+        INACCURATE finite point without objective or step data; any other outcome by the
+        rules of :meth:`solve` (:meth:`_finish`, the certificate check)."""
+        if (status is Status.OPTIMAL or status is Status.INACCURATE) and not self.verify:
+            x = np.asarray(x, dtype=float)
+            if self.qp is not None and x.shape == (self.qp.n,) and math.isfinite(x @ x):
+                return Solution(x, status, raw, iterations, solve_time=t, y_rows=y_rows,
+                                y_box=y_box)
+        self._step = step
+        sol = self._finish(x, status, raw, iterations, step[0], t, y_rows, y_box)
+        if sol.status is Status.INFEASIBLE:
+            return self._checked_infeasible(sol)
+        if self.verify and sol.status is Status.OPTIMAL and not sol.is_optimal(ACCURACY):
+            return replace(sol, status=Status.INACCURATE,
+                           raw_status=f"{sol.raw_status} (verification: residuals above "
+                           f"the layer's accuracy {ACCURACY:g})")
         return sol
 
     def _judged(self, sol: Solution, step: tuple[Any, ...]) -> Solution:

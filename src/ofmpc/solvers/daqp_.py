@@ -132,6 +132,29 @@ class DAQPBackend(Backend):
         why = step_data_error(self._n, self._m, g, l, u, lb, ub)
         if why:
             return self._failed(Status.ERROR, why, time.perf_counter() - t0)
+        out = self._run(g, l, u, lb, ub, time_limit, t0)
+        if isinstance(out, Solution):
+            return out
+        x, status, text, iterations, t, lam = out
+        n = self._n
+        return self._finish(x, status, text, iterations, g, t,
+                            None if lam is None else lam[n:], None if lam is None else lam[:n])
+
+    def solve_trusted(self, g, l, u, lb, ub, warm_start=None, time_limit=None) -> Solution:  # noqa: E741
+        if self.qp is None or self.verify:
+            return self.solve(g, l, u, lb, ub, warm_start=warm_start, time_limit=time_limit)
+        t0 = time.perf_counter()
+        out = self._run(g, l, u, lb, ub, time_limit, t0)
+        if isinstance(out, Solution):
+            return out
+        x, status, text, iterations, t, lam = out
+        n = self._n
+        return self._lean(x, status, text, iterations, t, (g, l, u, lb, ub),
+                          None if lam is None else lam[n:], None if lam is None else lam[:n])
+
+    def _run(self, g, l, u, lb, ub, time_limit, t0) -> Any:  # noqa: E741
+        """Update and solve: ``(x, status, text, iterations, seconds, lam)`` or a failed
+        :class:`Solution`."""
         try:
             limit = self._limit(time_limit)
             if limit != self._time_limit:
@@ -160,7 +183,5 @@ class DAQPBackend(Backend):
         if exitflag < 0:
             self._reset = True
         lam = info.get("lam") if exitflag > 0 else None  # -1: no certificate (see above)
-        n = self._n
-        return self._finish(x, status, f"{text} (exitflag {int(exitflag)})",
-                            int(info.get("iterations", 0)), g, t,
-                            None if lam is None else lam[n:], None if lam is None else lam[:n])
+        return (x, status, f"{text} (exitflag {int(exitflag)})",
+                int(info.get("iterations", 0)), t, lam)

@@ -1,0 +1,113 @@
+"""The lean step (issue 11): kept active-set maps, the trusted solver entry, the data scale."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ofmpc
+from ofmpc import MPC, ARXModel, Limits
+from ofmpc.refine import ActiveSetCheck
+from ofmpc.solvers import Status, get_backend
+from ofmpc.solvers.base import QPData
+
+needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(), reason="needs daqp")
+PAPER = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+LIMITS = Limits(du_min=-0.08, du_max=0.08, u_min=-0.2, u_max=1.6, y_max=1.3)
+
+
+def _run(mpc, steps=300):
+    y1 = y2 = u1 = u2 = 0.0
+    out = []
+    for k in range(steps):
+        y = 0.0047 * u1 + 0.0044 * u2 + 1.81 * y1 - 0.82 * y2
+        w = 1.2 if (k // 60) % 2 == 0 else 0.1
+        u = float(mpc.step(y, w)[0])
+        out.append((u, mpc.last.path, mpc.last.verdict))
+        u2, u1, y2, y1 = u1, u, y1, y
+    return out
+
+
+@needs_daqp
+@pytest.mark.parametrize("fast_path", [True, False])
+def test_kept_maps_give_the_general_way_s_plans(monkeypatch, fast_path):
+    """The map of an active set is exact to rounding: the plans agree to 1e-10."""
+    with_maps = _run(MPC(PAPER, N=10, limits=LIMITS, solver="daqp", fast_path=fast_path))
+    monkeypatch.setattr(ActiveSetCheck, "use_maps", False)
+    general = _run(MPC(PAPER, N=10, limits=LIMITS, solver="daqp", fast_path=fast_path))
+    assert [p for _, p, _ in with_maps] == [p for _, p, _ in general]
+    u_a = np.array([u for u, _, _ in with_maps])
+    u_b = np.array([u for u, _, _ in general])
+    np.testing.assert_allclose(u_a, u_b, rtol=0, atol=1e-10)
+    qp = [v for _, p, v in with_maps if p == "qp"]
+    assert qp and all(v.ok and v.changes == 0 for v in qp)
+
+
+def test_a_map_that_fails_leaves_the_decision_to_the_general_way():
+    """A guess whose candidate violates a row is corrected as before (changes > 0)."""
+    H = np.eye(2)
+    C = np.array([[1.0, 1.0]])
+    check = ActiveSetCheck(H, C, np.full(2, -np.inf), np.full(2, np.inf), np.eye(2))
+    g = np.array([-2.0, -2.0])  # unconstrained optimum (2, 2); the row x1 + x2 <= 1 binds
+    x = np.array([0.0, 0.0])  # a point that reads no row active
+    v = check.refine(x, g, np.array([-np.inf]), np.array([1.0]))
+    assert v.ok and v.changes == 1
+    np.testing.assert_allclose(v.z, [0.5, 0.5], atol=1e-14)
+    v2 = check.refine(np.array([0.5, 0.5]), g, np.array([-np.inf]), np.array([1.0]))
+    assert v2.ok and v2.changes == 0  # now from the map of {row active}
+    np.testing.assert_allclose(v2.z, [0.5, 0.5], atol=1e-14)
+    np.testing.assert_allclose(v2.multipliers, [1.5], atol=1e-14)
+
+
+def test_the_solver_s_duals_are_a_second_guess():
+    """A point whose geometry misreads the active set is still verified from its duals."""
+    H = np.eye(2)
+    C = np.array([[1.0, 1.0]])
+    check = ActiveSetCheck(H, C, np.full(2, -np.inf), np.full(2, np.inf), np.eye(2),
+                           max_changes=0)
+    g = np.array([-2.0, -2.0])
+    x = np.array([0.0, 0.0])
+    lo, hi = np.array([-np.inf]), np.array([1.0])
+    assert not check.refine(x, g, lo, hi).ok  # no correction allowed: rejected
+    v = check.refine(x, g, lo, hi, (np.zeros(2), np.array([1.5])))
+    assert v.ok
+    np.testing.assert_allclose(v.z, [0.5, 0.5], atol=1e-14)
+
+
+@needs_daqp
+def test_the_trusted_entry_solves_as_solve_does():
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((8, 5))
+    H = A.T @ A + 0.1 * np.eye(5)
+    C = rng.standard_normal((3, 5))
+    qp = QPData(H=H, g=np.zeros(5), C=C, l=-np.ones(3), u=np.ones(3), lb=-np.ones(5),
+                ub=np.ones(5))
+    pub, lean = get_backend("daqp"), get_backend("daqp")
+    pub.setup(qp)
+    lean.setup(qp)
+    for _ in range(20):
+        g = 3 * rng.standard_normal(5)
+        a = pub.solve(g, qp.l, qp.u, qp.lb, qp.ub)
+        b = lean.solve_trusted(g, qp.l, qp.u, qp.lb, qp.ub)
+        assert a.status is b.status is Status.OPTIMAL
+        np.testing.assert_array_equal(a.x, b.x)
+        assert b.y_rows is not None and b.y_box is not None  # duals kept: a second guess
+    # an infeasible QP: no certificate from DAQP, so INACCURATE by the rules of solve()
+    bad = lean.solve_trusted(np.zeros(5), np.array([2.0, -np.inf, -np.inf]) * 1e3,
+                             np.array([np.inf, np.inf, np.inf]), qp.lb, qp.ub)
+    assert bad.status is Status.INACCURATE and not np.isfinite(bad.x).any()
+
+
+def test_the_data_scale_is_the_largest_finite_entry():
+    """Over g and the finite bounds (their pattern is fixed at set-up, as backends assume)."""
+    mpc = MPC(PAPER, N=10, limits=LIMITS, solver="qr")
+    P = mpc.problem
+    P.g[:] = 0.0
+    P.g[3] = -7.0
+    P.l[np.isfinite(P.l)] = -3.0
+    fin = np.flatnonzero(np.isfinite(P.u))
+    P.u[fin] = 1.0
+    P.u[fin[0]] = 40.0
+    lb, ub = np.abs(P.lb), np.abs(P.ub)
+    box = max(lb[np.isfinite(lb)].max(initial=0), ub[np.isfinite(ub)].max(initial=0))
+    assert P.data_scale() == max(40.0, 7.0, box)
