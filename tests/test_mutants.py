@@ -69,7 +69,7 @@ def _recovery_disabled(mp: pytest.MonkeyPatch) -> None:
 
 
 def _projection_disabled(mp: pytest.MonkeyPatch) -> None:
-    mp.setattr(Problem, "project", lambda self, du0, u_prev: du0)
+    mp.setattr(Problem, "project", lambda self, du0, u_prev, bounds=None: du0)
 
 
 def _fallback_not_shifted(mp: pytest.MonkeyPatch) -> None:

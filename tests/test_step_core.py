@@ -111,3 +111,20 @@ def test_the_data_scale_is_the_largest_finite_entry():
     lb, ub = np.abs(P.lb), np.abs(P.ub)
     box = max(lb[np.isfinite(lb)].max(initial=0), ub[np.isfinite(ub)].max(initial=0))
     assert P.data_scale() == max(40.0, 7.0, box)
+
+
+def test_one_input_s_projection_on_floats_is_the_array_route_bit_for_bit():
+    """project() of a SISO controller runs on Python floats; the same steps as the arrays."""
+    mpc = MPC(PAPER, N=10, limits=Limits(du_min=-0.08, du_max=0.05, u_min=-0.2, u_max=1.6),
+              solver="qr")
+    P = mpc.problem
+    rng = np.random.default_rng(7)
+    u_prevs = np.concatenate([rng.uniform(-1.0, 2.5, 300), [1.6, -0.2, 1.6 + 1e-13,
+                                                             -0.2 - 1e-13, 1.65, -0.28]])
+    for up in u_prevs:
+        u_prev = np.array([up])
+        for du0 in (rng.uniform(-0.3, 0.3), 0.0, 0.05, -0.08, 1.0, -1.0):
+            d = np.array([du0])
+            scalar = P.project(d, u_prev)
+            array = P.project(d, u_prev, P.first_move_bounds(u_prev))
+            assert scalar.tobytes() == array.tobytes(), (up, du0)

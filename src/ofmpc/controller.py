@@ -158,7 +158,9 @@ class MPC:
         data near 1e12) and the plausibility window of ``u_applied``; state unchanged."""
         rng = self._options["data_range"]
         for name, value in (("y", y), ("w", w)):
-            if float(np.max(np.abs(value))) > rng:
+            size = abs(value) if type(value) in (float, int) else (
+                abs(float(value[0])) if value.shape == (1,) else float(np.abs(value).max()))
+            if size > rng:
                 raise MeasurementError(
                     f"{name}: beyond the supported data range |{name}| <= {rng:g} (option "
                     f"data_range), found {reprlib.repr(value)}; express the signals in "
@@ -363,11 +365,11 @@ class MPC:
         z, P = out.z, out.problem
         # the hard limits hold exactly, not to a tolerance (Problem.project)
         if pred.form == "incremental":
-            z[:nu] = P.project(z[:nu], u_prev)
+            z[:nu] = P.project(z[:nu], u_prev, out.bounds)
             du = z[:nu].copy()
             u = u_prev + du
         else:
-            z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev)
+            z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev, out.bounds)
             u = z[:nu].copy()
             du = u - u_prev
         # Commit.
@@ -447,10 +449,13 @@ class MPC:
         out = lo > hi
         if out.any():
             if out.all() or self.form != "incremental":
-                return self._recovery(u_prev, lo, hi)
-            # only those inputs recover; the QP optimises the others around their moves
-            return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out)
-        return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0)
+                found = self._recovery(u_prev, lo, hi)
+            else:  # only those inputs recover; the QP optimises the others around theirs
+                found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out)
+        else:
+            found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0)
+        found.bounds = (lo, hi)  # project() then reuses them
+        return found
 
     def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out=None) -> _Outcome:
         """Climb the ladder: each rung's backends in turn; the first verified plan wins.
@@ -781,7 +786,7 @@ class _Outcome:
     """How a step's plan was found (internal to :meth:`MPC.step`)."""
 
     __slots__ = ("z", "solution", "path", "backend", "problem", "rung", "c1", "solve_time",
-                 "violation", "verdict")
+                 "violation", "verdict", "bounds")
 
     def __init__(self, z: np.ndarray, solution: Solution, path: str, backend: str,
                  problem: Problem, rung: str, c1: np.ndarray | None, solve_time: float,
@@ -789,3 +794,4 @@ class _Outcome:
         self.z, self.solution, self.path, self.backend = z, solution, path, backend
         self.problem, self.rung, self.c1, self.solve_time = problem, rung, c1, solve_time
         self.violation, self.verdict = violation, verdict
+        self.bounds: tuple[np.ndarray, np.ndarray] | None = None

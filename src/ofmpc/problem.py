@@ -202,6 +202,9 @@ class Problem:
         # the data scale of a step (controller._scaled_solve): the box is constant, the
         # finite row bounds are found at these indices of [l; u] (their pattern is fixed)
         self._lu_finite = np.flatnonzero(np.isfinite(self._lu))
+        #: one input's (du_min, du_max, u_min, u_max) as floats (project's scalar route)
+        self._lim1 = None if lim is None or nu != 1 else tuple(
+            float(v[0]) for v in (lim.du_min, lim.du_max, lim.u_min, lim.u_max))
         box = np.abs(np.concatenate([self.lb, self.ub]))
         self._box_scale = float(box[box < inf].max(initial=0.0))
         self._verify_hard = self._verification_rows(self.m_hard)
@@ -412,7 +415,8 @@ class Problem:
                 lo, hi = np.where(near, mid, lo), np.where(near, mid, hi)
         return lo, hi
 
-    def project(self, du0: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+    def project(self, du0: np.ndarray, u_prev: np.ndarray,
+                bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The first increment clipped to this step's hard bounds, exactly.
 
         A verified plan meets the limits to a tolerance; the applied increment is clipped
@@ -420,11 +424,15 @@ class Problem:
         its limits exactly and ``u_k = u_{k-1} + du_k`` (eq. (32), kept bit for bit) meets
         the amplitude limits to the rounding of that one addition.  An input beyond its
         range farther than one move returns gets its recovery move (toward the range at
-        the rate limit).
+        the rate limit).  ``bounds``: this step's :meth:`first_move_bounds`, when known.
+        One input: the same arithmetic on Python floats (IEEE doubles as numpy's).
         """
-        if self.limits is None:
+        lim = self.limits
+        if lim is None:
             return du0
-        lo, hi = self.first_move_bounds(u_prev)
+        if self._lim1 is not None and bounds is None:
+            return np.array((_project1(float(du0[0]), float(u_prev[0]), *self._lim1),))
+        lo, hi = self.first_move_bounds(u_prev) if bounds is None else bounds
         du = np.minimum(np.maximum(du0, lo), hi)
         cross = lo > hi  # an input beyond its range: its recovery move at the rate limit
         return np.where(cross, np.where(lo > 0, hi, lo), du) if cross.any() else du
@@ -437,3 +445,17 @@ class Problem:
             s = z[self.nv :]
             J += float(s @ s + self.soft_weight * s.sum())
         return J
+
+
+def _project1(du0: float, up: float, dmin: float, dmax: float, umin: float,
+              umax: float) -> float:
+    """:meth:`Problem.project` of one input, on floats (same steps, same rounding)."""
+    lo = max(dmin, umin - up)
+    hi = min(dmax, umax - up)
+    if lo > hi:
+        if lo - hi <= 1e-12 * max(1.0, abs(up)):  # beyond the range by rounding: at it
+            mid = dmin if dmin > hi else min(dmax, lo)
+            lo = hi = mid
+        else:  # beyond its range: the recovery move at the rate limit
+            return hi if lo > 0 else lo
+    return min(max(du0, lo), hi)
