@@ -391,3 +391,17 @@ def test_missing_peer_package_is_a_skipped_row(tmp_path):
             assert r["reason"].startswith("not installed")
         else:
             assert r["deviation"]["max"] < 0.1 and r["step_us"]["median"] > 0
+
+
+def test_the_table_has_qp_step_p99_beside_the_bare_solver_s():
+    """Issue 11: the worst case of a QP step against the bare solver's, per row."""
+    from ofmpc.bench.report import COLUMNS, _step_core_targets
+
+    names = [c for c, _ in COLUMNS]
+    assert names.index("qp p99") < names.index("bare p99") < names.index("p99 x")
+    row = {"status": "ok", "kind": "ofmpc", "step_us": {"median": 1.0},
+           "scenario": "mimo4", "backend": "daqp", "settings_label": "default", "key": "k",
+           "floor": {"qp_step_per_bare": 1.5, "qp_step_p99_per_bare_p99": 3.5}}
+    got = {t["target"]: t["met"] for t in _step_core_targets({"rows": [row]})}
+    assert got == {"(issue 11) mimo4, daqp: QP step <= 2x bare solver": True,
+                   "(issue 11) mimo4, daqp: QP-step p99 <= 3x bare p99": False}

@@ -134,6 +134,9 @@ COLUMNS = (
     ("qp-step", 7),
     ("bare", 6),
     ("x bare", 6),
+    ("qp p99", 7),
+    ("bare p99", 8),
+    ("p99 x", 5),
     ("x gain", 6),
     ("iters", 7),
     ("fast%", 5),
@@ -174,6 +177,9 @@ def _cells(row: dict[str, Any]) -> list[str]:
         _num(med(row.get("qp_step_us"))),
         _num(med(fl.get("bare_us"))),
         _num(fl.get("qp_step_per_bare")),
+        _num((row.get("qp_step_us") or {}).get("p99")),
+        _num((fl.get("bare_us") or {}).get("p99")),
+        _num(fl.get("qp_step_p99_per_bare_p99")),
         _num(fl.get("step_per_gain")),
         "-" if not it else f"{it['median']:g}/{it['max']}",
         _pct(fast),
@@ -195,7 +201,8 @@ def table(results: dict[str, Any]) -> str:
         "alone;",
         "  qp-step = whole step on steps that called the QP solver; bare = that native "
         "solver's own update+solve on the same QPs;",
-        "  x bare = qp-step / bare; x gain = step / (K d gain floor); fast% = steps without a "
+        "  x bare = qp-step / bare; qp p99, bare p99 = their 99th percentiles, p99 x = their "
+        "ratio; x gain = step / (K d gain floor); fast% = steps without a "
         "QP; nopt = steps not solved to optimality (fallback/recovery);",
         "  viol = max hard-limit violation of applied u/du;"
         " dev = max |du0 - du0_ref| against a tight reference solution; IAE = sum over "
@@ -277,7 +284,34 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 "met": met == len(vals),
             }
         )
+    out += _step_core_targets(results)
     out += _peer_targets(results)
+    return out
+
+
+#: Issue 11's targets: (scenario, backend, figure of ``floor``, limit, what it says).
+STEP_CORE_TARGETS = (
+    ("paper-limits", "daqp", "step_per_gain", 4.0, "median step <= {:g}x gain floor"),
+    ("paper-limits", "daqp", "qp_step_per_bare", 2.5, "QP step <= {:g}x bare solver"),
+    ("paper-limits", "daqp", "qp_step_p99_per_bare_p99", 3.0,
+     "QP-step p99 <= {:g}x bare p99"),
+    ("mimo4", "daqp", "qp_step_per_bare", 2.0, "QP step <= {:g}x bare solver"),
+    ("mimo4", "daqp", "qp_step_p99_per_bare_p99", 3.0, "QP-step p99 <= {:g}x bare p99"),
+)
+
+
+def _step_core_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
+    out = []
+    for row in _ok_rows(results):
+        if row["settings_label"] != "default":
+            continue
+        for scenario, backend, figure, limit, text in STEP_CORE_TARGETS:
+            if row["scenario"] != scenario or row["backend"] != backend:
+                continue
+            r = row.get("floor", {}).get(figure)
+            out.append({"target": f"(issue 11) {scenario}, {backend}: {text.format(limit)}",
+                        "row": row["key"], "value": r,
+                        "met": None if r is None else r <= limit})
     return out
 
 
@@ -307,7 +341,7 @@ def targets_text(results: dict[str, Any]) -> list[str]:
     items = targets(results)
     if not items:
         return ["targets: none measurable in this run"]
-    lines = ["targets (issue 4):"]
+    lines = ["targets (issue 4) and (issue 11) where marked:"]
     for t in items:
         mark = {True: "met", False: "NOT MET", None: "-"}[t["met"]]
         lines.append(f"  {mark:>7}  {t['target']}: {_num(t['value'])}  [{t['row']}]")

@@ -111,6 +111,8 @@ def _floors(row: RowResult, timing: dict[str, Any]) -> dict[str, Any]:
         out["bare_error"] = row.bare_error
     out["step_per_gain"] = ratio(med(timing.get("step_us")), med(out.get("gain_us")))
     out["qp_step_per_bare"] = ratio(med(timing.get("qp_step_us")), med(out.get("bare_us")))
+    out["qp_step_p99_per_bare_p99"] = ratio((timing.get("qp_step_us") or {}).get("p99"),
+                                            (out.get("bare_us") or {}).get("p99"))
     out["qp_solve_per_bare"] = ratio(med(timing.get("qp_solve_us")), med(out.get("bare_us")))
     return out
 
