@@ -66,10 +66,8 @@ def instrument(mpc: Any) -> dict[str, list[tuple[int, int]]]:
 def minimal_step(mpc: Any, infos: list[Any], ys: np.ndarray, ws: np.ndarray) -> tuple[float, float]:
     """Median ns of a hand-written unconstrained step (shift ``y`` into ``d``,
     ``u = u_prev + K1 d``, shift ``u`` in; no validation, no record) and of ``K1 d``."""
-    import scipy.linalg
-
-    P, pred, ny, nu = mpc.problem, mpc.predictor, mpc.ny, mpc.nu
-    K1 = np.ascontiguousarray(scipy.linalg.solve_triangular(mpc.qr.R, P.K_c1)[:nu])
+    pred, ny, nu = mpc.predictor, mpc.ny, mpc.nu
+    K1 = mpc.unconstrained_gain(first_move=True)
     d = np.concatenate([infos[0].reference, infos[0].history])
     o = ny + (pred.n + 1) * ny  # where u_{k-1} sits in d
     clock = time.perf_counter_ns

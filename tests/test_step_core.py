@@ -128,3 +128,20 @@ def test_one_input_s_projection_on_floats_is_the_array_route_bit_for_bit():
             scalar = P.project(d, u_prev)
             array = P.project(d, u_prev, P.first_move_bounds(u_prev))
             assert scalar.tobytes() == array.tobytes(), (up, du0)
+
+
+def test_the_unconstrained_gain_gives_the_controller_s_moves():
+    """``MPC.unconstrained_gain()``: v = K [w; h], the first move u_k - u_{k-1}."""
+    mpc = MPC(PAPER, N=10, Nu=4, Qu=0.3, solver="qr")
+    F = mpc.unconstrained_gain(first_move=True)
+    assert F.shape == (1, mpc.unconstrained_gain().shape[1]) == (1, 1 + mpc.predictor.history_size)
+    mpc.reset(y=0.0, u=0.0)
+    y1 = y2 = u1 = u2 = 0.0
+    for _ in range(30):
+        y = 1.81 * y1 - 0.82 * y2 + 0.0047 * u1 + 0.0044 * u2
+        h = mpc._h.copy()
+        mpc.predictor.measure(h.copy(), h, np.array([y]), True)
+        u_prev = mpc.u_prev
+        u = float(mpc.step(y, 1.0)[0])
+        np.testing.assert_allclose(u - u_prev, F @ np.concatenate([[1.0], h]), atol=1e-12)
+        u2, u1, y2, y1 = u1, u, y1, y

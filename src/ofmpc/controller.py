@@ -22,6 +22,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import scipy.linalg
 from scipy.linalg.lapack import dtrtrs
 
 from ._runtime import FINITE_MESSAGE, reference, signal
@@ -395,7 +396,7 @@ class MPC:
             d_used,
             preview,
             out.c1,
-            self.options["limit_tol"],
+            self._options["limit_tol"],
             out.rung,
             out.verdict,
         )
@@ -428,7 +429,7 @@ class MPC:
         at construction, so only data too large for the model can do that.
         """
         P = self.problem
-        if not self._constrained or self.options["fast_path"]:
+        if not self._constrained or self._options["fast_path"]:
             v, c1, ok, t = self._unconstrained(dn, hn, w)
             if not ok:
                 raise MeasurementError(
@@ -482,7 +483,7 @@ class MPC:
                         return self._fallback(u_prev, lo, hi, _failed(
                             Status.TIME_LIMIT, failures, point), solve_time)
                 warm = None
-                if self.options["warm_start"] and backend.supports_warm_start:
+                if self._options["warm_start"] and backend.supports_warm_start:
                     warm = self._warm(P)
                 sol = _scaled_solve(backend, P, warm, budget)
                 solve_time += sol.solve_time
@@ -560,7 +561,7 @@ class MPC:
         self._plan = v  # consecutive fallbacks keep shifting; no warm start from a failure
         z = np.concatenate([v, np.zeros(P.ns)])
         x = sol.x
-        violation = P.violation(x, self.options["limit_tol"], soft=False) if (
+        violation = P.violation(x, self._options["limit_tol"], soft=False) if (
             x.shape == (P.nz,) and x.size) else 0.0
         return _Outcome(z, sol, "fallback", self.qp.name if self.qp else "", P, "", None,
                         solve_time, violation)
@@ -634,7 +635,7 @@ class MPC:
             d_used,
             None,
             None,
-            self.options["limit_tol"],
+            self._options["limit_tol"],
         )
         return u.copy()
 
@@ -713,6 +714,19 @@ class MPC:
         self._plan = plan
         self.k = int(k)
         self.last = None
+
+    def unconstrained_gain(self, first_move: bool = False) -> np.ndarray:
+        """The gain ``K = R1^{-1} K_c1`` of the unconstrained plan ``v = K d`` (eq. (31)), on
+        the step's data ``d = [w; h_k]`` (a constant reference, then the history in the
+        layout of :class:`~ofmpc.Predictor`); a copy.
+
+        ``first_move=True``: its first ``nu`` rows, the law ``v_0 = F d`` applied as
+        ``u_k = u_{k-1} + v_0`` (incremental form) or ``u_k = v_0`` (positional).  The
+        controller's own step applies the back substitution ``R1 v = K_c1 d`` (or, with
+        ``explicit_gain``, this product): the same plan to rounding.
+        """
+        K = scipy.linalg.solve_triangular(self._R, self.problem.K_c1)
+        return np.ascontiguousarray(K[: self.nu] if first_move else K)
 
     def linear_law(self) -> Any:
         """The unconstrained law as a discrete ``control.StateSpace`` from ``[w; y]`` to

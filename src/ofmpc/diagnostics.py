@@ -176,10 +176,10 @@ def closed_loop_matrices(mpc: MPC) -> tuple[np.ndarray, np.ndarray]:
     eq. (32)) or ``u_k = v_0`` (positional); the controller's own ``push_input`` and
     ``measure`` carry the history to the next sample.
     """
-    P, pred = mpc.problem, mpc.predictor
+    pred = mpc.predictor
     model: Any = mpc.model  # an ARXModel or a StateSpaceModel
-    ny, nu = pred.ny, pred.nu
-    F = scipy.linalg.solve_triangular(mpc.qr.R, P.K_c1)[:nu]  # the QR backend's R1
+    ny = pred.ny
+    F = mpc.unconstrained_gain(first_move=True)
     arx = isinstance(model, ARXModel)
     nx = 0 if arx else int(model.A.shape[0])
     size = pred.history_size

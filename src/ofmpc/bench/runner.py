@@ -266,9 +266,7 @@ def limits_metrics(row: RowResult, lim: Any, u: np.ndarray, y: np.ndarray) -> No
 
 def _gain_floor(row: RowResult, mpc: MPC, data: np.ndarray) -> list[int]:
     """Time ``K d`` over this run's data, ``K = R1^{-1} K_c1`` (the whole plan)."""
-    import scipy.linalg
-
-    K = np.ascontiguousarray(scipy.linalg.solve_triangular(mpc.qr.R, mpc.problem.K_c1))
+    K = mpc.unconstrained_gain()
     row.gain_ns.append(floor.time_gain_floor(K, list(data)))
     return list(K.shape)
 
