@@ -130,6 +130,7 @@ class ActiveSetCheck:
         self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
         self._Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
         self._maps: dict[bytes, _Map | None] = {}
+        self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
 
     def bounds(self, l: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -218,8 +219,17 @@ class ActiveSetCheck:
         if not self.use_maps:
             return None
         key = act.tobytes() + equal.tobytes()
-        cached = self._maps[key] if key in self._maps else self._map(act, equal)
-        return None if cached is None else cached.verdict(self, x, g, b, scale)
+        cached = self._maps.get(key)
+        if cached is None:  # a set met once is not worth a map (large N meets many)
+            self._seen[key] = self._seen.get(key, 0) + 1
+            if self._seen[key] < 2 or key in self._maps:
+                return None
+            if len(self._seen) > _SEEN_MAX:
+                self._seen.clear()
+            cached = self._map(act, equal)
+            if cached is None:
+                return None
+        return cached.verdict(self, x, g, b, scale)
 
     def _search(self, side: np.ndarray, t: np.ndarray, x: np.ndarray, g: np.ndarray,
                 lo: np.ndarray, hi: np.ndarray, slo: np.ndarray, shi: np.ndarray,
@@ -349,6 +359,9 @@ _MAX = np.maximum.reduce
 #: Memory kept for the maps of the active sets met (bytes); beyond it they are rebuilt.
 _MAP_BUDGET = 16 * 2**20
 
+#: Active sets remembered before their second sight makes a map.
+_SEEN_MAX = 4096
+
 #: Largest condition number of an active set's system ``Y^T Y`` whose map is kept.
 _MAP_COND = 1e8
 
@@ -380,9 +393,15 @@ class _Map:
         if A.size:
             Y = check.W[:, A]
             S = Y.T @ Y
-            if not np.isfinite(S).all() or np.linalg.cond(S) > _MAP_COND:
+            if not np.isfinite(S).all():
                 return None
-            Sinv = np.linalg.inv(S)
+            c, info = dpotrf(S, lower=1, clean=1)
+            if info != 0:
+                return None
+            Sinv = scipy.linalg.cho_solve((c, True), np.eye(A.size))
+            # 1-norm condition number (exact for the inverse computed)
+            if np.abs(S).sum(axis=0).max() * np.abs(Sinv).sum(axis=0).max() > _MAP_COND:
+                return None
             Lg = -Sinv @ (Y.T @ Linv)
             Ld = -Sinv
             Zg = -Linv.T @ (Linv + Y @ Lg)
