@@ -2,7 +2,8 @@
 
 Runs a scenario's closed loop with the controller's internal calls wrapped by timers
 (``MPC._unconstrained``, ``Problem.meets_limits``, ``Problem.step_vectors``,
-``Problem.first_move_bounds``, the backend's ``solve``, ``Problem.violation``,
+``Problem.first_move_bounds``, the backend's ``solve`` / ``solve_trusted``,
+``Problem.data_scale``, the optimality check ``refine``, ``Problem.violation``,
 ``MPC._shifted``, ``Predictor.measure`` / ``push_input`` and ``MPC._solve`` as a whole),
 then prints the median of each part over the steps of each path (fast path, QP steps,
 unconstrained) next to the median whole step.  Each wrapper adds about 0.2 us to the
@@ -33,6 +34,9 @@ PARTS = (
     ("problem", "step_vectors", "QP vectors step_vectors (g = K_g d, l, u)"),
     ("problem", "first_move_bounds", "recovery test first_move_bounds"),
     ("qp", "solve", "backend solve (ofmpc wrapper around the solver)"),
+    ("qp", "solve_trusted", "backend solve_trusted (the library's own vectors)"),
+    ("problem", "data_scale", "data scale of the QP (scaled solve or not)"),
+    ("check", "refine", "optimality check refine (KKT on the active set)"),
     ("problem", "violation", "verification violation(x)"),
     ("mpc", "_shifted", "shifted plan (warm start)"),
     ("predictor", "measure", "history: measure y"),
@@ -43,7 +47,9 @@ PARTS = (
 
 def instrument(mpc: Any) -> dict[str, list[tuple[int, int]]]:
     """Wrap the parts of ``mpc``; records ``(step index, ns)`` per call."""
-    owners = {"mpc": mpc, "problem": mpc.problem, "predictor": mpc.predictor, "qp": mpc.qp}
+    rungs = getattr(mpc, "_rungs", None)
+    owners = {"mpc": mpc, "problem": mpc.problem, "predictor": mpc.predictor, "qp": mpc.qp,
+              "check": rungs[0].check if rungs else None}
     marks: dict[str, list[tuple[int, int]]] = {}
     clock = time.perf_counter_ns
     for owner, name, label in PARTS:

@@ -128,7 +128,10 @@ class ActiveSetCheck:
         self._b[0, : self.nb], self._b[1, : self.nb] = self._ub, self._lb
         self._sgn = np.array([[1.0], [-1.0]])
         self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
-        self._Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
+        Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
+        self._Hinv = Linv.T @ Linv  # H^{-1}, for the maps of the active sets
+        self._HinvRT = np.ascontiguousarray(self._Hinv @ self.rows.T)
+        self._RHR = self.W.T @ self.W  # C H^{-1} C^T (box rows first)
         self._maps: dict[bytes, _Map | None] = {}
         self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
@@ -389,26 +392,31 @@ class _Map:
         A = np.nonzero(side)[0]
         sA = side[A]
         nr = check.rows.shape[0]
-        Linv = check._Linv
+        Hinv = check._Hinv
         if A.size:
-            Y = check.W[:, A]
-            S = Y.T @ Y
+            # with P_A = H^{-1} C_A^T: S = C_A H^{-1} C_A^T = Y^T Y, a block of the
+            # precomputed C H^{-1} C^T; lambda = -S^{-1} (d + P_A^T g), z = -H^{-1} g - P_A lambda
+            S = check._RHR[np.ix_(A, A)]
             if not np.isfinite(S).all():
                 return None
             c, info = dpotrf(S, lower=1, clean=1)
             if info != 0:
                 return None
-            Sinv = scipy.linalg.cho_solve((c, True), np.eye(A.size))
+            Sinv, info = dpotrs(c, np.eye(A.size), lower=1)
             # 1-norm condition number (exact for the inverse computed)
-            if np.abs(S).sum(axis=0).max() * np.abs(Sinv).sum(axis=0).max() > _MAP_COND:
+            if info != 0 or (np.abs(S).sum(axis=0).max() * np.abs(Sinv).sum(axis=0).max()
+                             > _MAP_COND):
                 return None
-            Lg = -Sinv @ (Y.T @ Linv)
-            Ld = -Sinv
-            Zg = -Linv.T @ (Linv + Y @ Lg)
-            Zd = -Linv.T @ (Y @ Ld)
-            K = np.block([[Zg, Zd], [Lg, Ld]])
+            PA = check._HinvRT[:, A]
+            PS = PA @ Sinv
+            nz = Hinv.shape[0]
+            K = np.empty((nz + A.size, nz + A.size))
+            np.subtract(PS @ PA.T, Hinv, out=K[:nz, :nz])
+            K[:nz, nz:] = PS
+            np.negative(PS.T, out=K[nz:, :nz])
+            np.negative(Sinv, out=K[nz:, nz:])
         else:
-            K = -Linv.T @ Linv
+            K = -Hinv
         if not np.isfinite(K).all():
             return None
         # d: the active bound of each row, the lower one where only it is met
