@@ -373,33 +373,25 @@ class MPC:
             z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev, out.bounds)
             u = z[:nu].copy()
             du = u - u_prev
-        # Commit.
+        # Commit: the tentative buffer becomes the history.
         d_used = dn.copy()
         self._d, self._d_next = dn, d
-        pred.push_input(hn, u)
-        self._primed = True
+        sol = out.solution
+        return self._commit(
+            hn, u, True, t0, du=du, z=z, status=sol.status, raw_status=sol.raw_status,
+            path=out.path, backend=out.backend, iterations=sol.iterations,
+            solve_time=out.solve_time, violation=out.violation, problem=P, d=d_used,
+            preview=preview, c1=out.c1, rung=out.rung, verdict=out.verdict)
+
+    def _commit(self, h: np.ndarray, u: np.ndarray, primed: bool, t0: float,
+                **record: Any) -> np.ndarray:
+        """The one commit of :meth:`step` and :meth:`hold`: ``u_k`` shifted into the
+        history ``h``, the step counted, ``last`` recorded; returns a copy of ``u_k``."""
+        self.predictor.push_input(h, u)
+        self._primed = primed
         self.k += 1
-        self.last = StepInfo(
-            self.k - 1,
-            u,
-            du,
-            z,
-            out.solution.status,
-            out.solution.raw_status,
-            out.path,
-            out.backend,
-            out.solution.iterations,
-            out.solve_time,
-            time.perf_counter() - t0,
-            out.violation,
-            P,
-            d_used,
-            preview,
-            out.c1,
-            self._options["limit_tol"],
-            out.rung,
-            out.verdict,
-        )
+        self.last = StepInfo(k=self.k - 1, u=u, step_time=time.perf_counter() - t0,
+                             limit_tol=self._options["limit_tol"], **record)
         return u.copy()
 
     def _unconstrained(self, dn: np.ndarray, hn: np.ndarray, w: np.ndarray):
@@ -609,35 +601,16 @@ class MPC:
         # as step(): an unprimed controller (no measurement yet) starts at rest from y
         pred.measure(h.copy(), h, yk, self._primed)
         d_used = self._d.copy()  # d_k = [w; h_k] before u_k is shifted in, as in step()
-        pred.push_input(h, u)
-        self._primed = self._primed or y is not None
         if self._plan is not None:
             self._plan = self._shifted(self._plan)
-        self.k += 1
         z = np.zeros(self.problem.nz)
         if self.form == "positional":
             z[: self.problem.nv] = np.tile(u, self.Nu)
-        hold = Solution(x=z, status=Status.OPTIMAL, raw_status="hold")
-        self.last = StepInfo(
-            self.k - 1,
-            u,
-            np.zeros(nu),
-            z,
-            hold.status,
-            hold.raw_status,
-            "hold",
-            "",
-            0,
-            0.0,
-            time.perf_counter() - t0,
-            0.0,
-            self.problem,
-            d_used,
-            None,
-            None,
-            self._options["limit_tol"],
-        )
-        return u.copy()
+        return self._commit(
+            h, u, self._primed or y is not None, t0, du=np.zeros(nu), z=z,
+            status=Status.OPTIMAL, raw_status="hold", path="hold", backend="",
+            iterations=0, solve_time=0.0, violation=0.0, problem=self.problem, d=d_used,
+            preview=None, c1=None)
 
     def state(self) -> dict[str, Any]:
         """The controller's run-time state as plain values (picklable); see :meth:`restore`.

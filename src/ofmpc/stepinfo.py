@@ -48,6 +48,9 @@ class ActiveLimit:
 class StepInfo:
     """What one control step did (``MPC.last``); read-only.
 
+    Built by the controller with keyword arguments only (``MPC._commit``, the one commit
+    of :meth:`~ofmpc.MPC.step` and :meth:`~ofmpc.MPC.hold`).
+
     Attributes
     ----------
     k
@@ -119,6 +122,7 @@ class StepInfo:
 
     def __init__(
         self,
+        *,
         k: int,
         u: np.ndarray,
         du: np.ndarray,
@@ -133,7 +137,7 @@ class StepInfo:
         violation: float,
         problem: Problem,
         d: np.ndarray,
-        preview: np.ndarray | None,
+        preview: np.ndarray | None = None,
         c1: np.ndarray | None = None,
         limit_tol: float = 1e-6,
         rung: str = "",
