@@ -22,6 +22,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import scipy.linalg
 from scipy.linalg.lapack import dtrtrs
 
 from ._runtime import FINITE_MESSAGE, reference, signal
@@ -158,7 +159,9 @@ class MPC:
         data near 1e12) and the plausibility window of ``u_applied``; state unchanged."""
         rng = self._options["data_range"]
         for name, value in (("y", y), ("w", w)):
-            if float(np.max(np.abs(value))) > rng:
+            size = abs(value) if type(value) in (float, int) else (
+                abs(float(value[0])) if value.shape == (1,) else float(np.abs(value).max()))
+            if size > rng:
                 raise MeasurementError(
                     f"{name}: beyond the supported data range |{name}| <= {rng:g} (option "
                     f"data_range), found {reprlib.repr(value)}; express the signals in "
@@ -364,40 +367,32 @@ class MPC:
         z, P = out.z, out.problem
         # the hard limits hold exactly, not to a tolerance (Problem.project)
         if pred.form == "incremental":
-            z[:nu] = P.project(z[:nu], u_prev)
+            z[:nu] = P.project(z[:nu], u_prev, out.bounds)
             du = z[:nu].copy()
             u = u_prev + du
         else:
-            z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev)
+            z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev, out.bounds)
             u = z[:nu].copy()
             du = u - u_prev
-        # Commit.
+        # Commit: the tentative buffer becomes the history.
         d_used = dn.copy()
         self._d, self._d_next = dn, d
-        pred.push_input(hn, u)
-        self._primed = True
+        sol = out.solution
+        return self._commit(
+            hn, u, True, t0, du=du, z=z, status=sol.status, raw_status=sol.raw_status,
+            path=out.path, backend=out.backend, iterations=sol.iterations,
+            solve_time=out.solve_time, violation=out.violation, problem=P, d=d_used,
+            preview=preview, c1=out.c1, rung=out.rung, verdict=out.verdict)
+
+    def _commit(self, h: np.ndarray, u: np.ndarray, primed: bool, t0: float,
+                **record: Any) -> np.ndarray:
+        """The one commit of :meth:`step` and :meth:`hold`: ``u_k`` shifted into the
+        history ``h``, the step counted, ``last`` recorded; returns a copy of ``u_k``."""
+        self.predictor.push_input(h, u)
+        self._primed = primed
         self.k += 1
-        self.last = StepInfo(
-            self.k - 1,
-            u,
-            du,
-            z,
-            out.solution.status,
-            out.solution.raw_status,
-            out.path,
-            out.backend,
-            out.solution.iterations,
-            out.solve_time,
-            time.perf_counter() - t0,
-            out.violation,
-            P,
-            d_used,
-            preview,
-            out.c1,
-            self.options["limit_tol"],
-            out.rung,
-            out.verdict,
-        )
+        self.last = StepInfo(k=self.k - 1, u=u, step_time=time.perf_counter() - t0,
+                             limit_tol=self._options["limit_tol"], **record)
         return u.copy()
 
     def _unconstrained(self, dn: np.ndarray, hn: np.ndarray, w: np.ndarray):
@@ -427,7 +422,7 @@ class MPC:
         at construction, so only data too large for the model can do that.
         """
         P = self.problem
-        if not self._constrained or self.options["fast_path"]:
+        if not self._constrained or self._options["fast_path"]:
             v, c1, ok, t = self._unconstrained(dn, hn, w)
             if not ok:
                 raise MeasurementError(
@@ -448,10 +443,13 @@ class MPC:
         out = lo > hi
         if out.any():
             if out.all() or self.form != "incremental":
-                return self._recovery(u_prev, lo, hi)
-            # only those inputs recover; the QP optimises the others around their moves
-            return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out)
-        return self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0)
+                found = self._recovery(u_prev, lo, hi)
+            else:  # only those inputs recover; the QP optimises the others around theirs
+                found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out)
+        else:
+            found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0)
+        found.bounds = (lo, hi)  # project() then reuses them
+        return found
 
     def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out=None) -> _Outcome:
         """Climb the ladder: each rung's backends in turn; the first verified plan wins.
@@ -480,7 +478,7 @@ class MPC:
                         return self._fallback(u_prev, lo, hi, _failed(
                             Status.TIME_LIMIT, failures, point), solve_time)
                 warm = None
-                if self.options["warm_start"] and backend.supports_warm_start:
+                if self._options["warm_start"] and backend.supports_warm_start:
                     warm = self._warm(P)
                 sol = _scaled_solve(backend, P, warm, budget)
                 solve_time += sol.solve_time
@@ -523,7 +521,7 @@ class MPC:
             return None, sol.status, raw
         if x.shape != (P.nz,) or not np.isfinite(x).all():
             return None, status, f"{raw} (verification: the plan is not a finite vector)"
-        verdict = rung.check.refine(x, P.g, P.l, P.u)
+        verdict = rung.check.refine(x, P.g, P.l, P.u, (sol.y_box, sol.y_rows))
         if not verdict.ok:
             return None, status, f"{raw}; optimality check: {verdict.reason}"
         return verdict, Status.OPTIMAL, raw
@@ -560,7 +558,7 @@ class MPC:
         self._plan = v  # consecutive fallbacks keep shifting; no warm start from a failure
         z = np.concatenate([v, np.zeros(P.ns)])
         x = sol.x
-        violation = P.violation(x, self.options["limit_tol"], soft=False) if (
+        violation = P.violation(x, self._options["limit_tol"], soft=False) if (
             x.shape == (P.nz,) and x.size) else 0.0
         return _Outcome(z, sol, "fallback", self.qp.name if self.qp else "", P, "", None,
                         solve_time, violation)
@@ -608,35 +606,16 @@ class MPC:
         # as step(): an unprimed controller (no measurement yet) starts at rest from y
         pred.measure(h.copy(), h, yk, self._primed)
         d_used = self._d.copy()  # d_k = [w; h_k] before u_k is shifted in, as in step()
-        pred.push_input(h, u)
-        self._primed = self._primed or y is not None
         if self._plan is not None:
             self._plan = self._shifted(self._plan)
-        self.k += 1
         z = np.zeros(self.problem.nz)
         if self.form == "positional":
             z[: self.problem.nv] = np.tile(u, self.Nu)
-        hold = Solution(x=z, status=Status.OPTIMAL, raw_status="hold")
-        self.last = StepInfo(
-            self.k - 1,
-            u,
-            np.zeros(nu),
-            z,
-            hold.status,
-            hold.raw_status,
-            "hold",
-            "",
-            0,
-            0.0,
-            time.perf_counter() - t0,
-            0.0,
-            self.problem,
-            d_used,
-            None,
-            None,
-            self.options["limit_tol"],
-        )
-        return u.copy()
+        return self._commit(
+            h, u, self._primed or y is not None, t0, du=np.zeros(nu), z=z,
+            status=Status.OPTIMAL, raw_status="hold", path="hold", backend="",
+            iterations=0, solve_time=0.0, violation=0.0, problem=self.problem, d=d_used,
+            preview=None, c1=None)
 
     def state(self) -> dict[str, Any]:
         """The controller's run-time state as plain values (picklable); see :meth:`restore`.
@@ -714,6 +693,19 @@ class MPC:
         self.k = int(k)
         self.last = None
 
+    def unconstrained_gain(self, first_move: bool = False) -> np.ndarray:
+        """The gain ``K = R1^{-1} K_c1`` of the unconstrained plan ``v = K d`` (eq. (31)), on
+        the step's data ``d = [w; h_k]`` (a constant reference, then the history in the
+        layout of :class:`~ofmpc.Predictor`); a copy.
+
+        ``first_move=True``: its first ``nu`` rows, the law ``v_0 = F d`` applied as
+        ``u_k = u_{k-1} + v_0`` (incremental form) or ``u_k = v_0`` (positional).  The
+        controller's own step applies the back substitution ``R1 v = K_c1 d`` (or, with
+        ``explicit_gain``, this product): the same plan to rounding.
+        """
+        K = scipy.linalg.solve_triangular(self._R, self.problem.K_c1)
+        return np.ascontiguousarray(K[: self.nu] if first_move else K)
+
     def linear_law(self) -> Any:
         """The unconstrained law as a discrete ``control.StateSpace`` from ``[w; y]`` to
         ``u`` (exact to this controller's moves without limits; :func:`ofmpc.lti.linear_law`)."""
@@ -765,21 +757,15 @@ def _scaled_solve(backend: Backend, P: Problem, warm: np.ndarray | None,
     power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
     QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
     them.  The point (and a stopped solve's last iterate) comes back in the QP's units."""
-    size = max(float(np.abs(P.g).max(initial=0.0)), _finite_max(P.l), _finite_max(P.u),
-               _finite_max(P.lb), _finite_max(P.ub))
-    if not size > _SCALE_FROM:
-        return backend.solve(P.g, P.l, P.u, P.lb, P.ub, warm_start=warm, time_limit=budget)
+    size = P.data_scale()
+    if not size > _SCALE_FROM:  # the vectors are the library's own: the trusted entry
+        return backend.solve_trusted(P.g, P.l, P.u, P.lb, P.ub, warm, budget)
     s = 2.0 ** math.frexp(size)[1]
-    sol = backend.solve(P.g / s, P.l / s, P.u / s, P.lb / s, P.ub / s,
-                        warm_start=None if warm is None else warm / s, time_limit=budget)
+    sol = backend.solve_trusted(P.g / s, P.l / s, P.u / s, P.lb / s, P.ub / s,
+                                None if warm is None else warm / s, budget)
     cand = None if sol.candidate is None else sol.candidate * s
     return Solution(x=sol.x * s, status=sol.status, raw_status=f"{sol.raw_status} (scaled 1/{s:g})",
                     iterations=sol.iterations, solve_time=sol.solve_time, candidate=cand)
-
-
-def _finite_max(v: np.ndarray) -> float:
-    a = np.abs(v)
-    return float(a[a < np.inf].max(initial=0.0))
 
 
 def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:
@@ -792,7 +778,7 @@ class _Outcome:
     """How a step's plan was found (internal to :meth:`MPC.step`)."""
 
     __slots__ = ("z", "solution", "path", "backend", "problem", "rung", "c1", "solve_time",
-                 "violation", "verdict")
+                 "violation", "verdict", "bounds")
 
     def __init__(self, z: np.ndarray, solution: Solution, path: str, backend: str,
                  problem: Problem, rung: str, c1: np.ndarray | None, solve_time: float,
@@ -800,3 +786,4 @@ class _Outcome:
         self.z, self.solution, self.path, self.backend = z, solution, path, backend
         self.problem, self.rung, self.c1, self.solve_time = problem, rung, c1, solve_time
         self.violation, self.verdict = violation, verdict
+        self.bounds: tuple[np.ndarray, np.ndarray] | None = None
