@@ -96,3 +96,17 @@ def test_horizon_under_another_name_names_ours(name, ours):
                        rf"\(as in the paper\): MPC\(model, {ours}=10\)"):
         check_horizon_aliases({name: 10})
     check_horizon_aliases({"fast_path": True})  # ofmpc's own options pass
+
+
+def test_mpc_with_a_control_system_points_to_from_control():
+    with pytest.raises(ConfigurationError, match=r"model: a python-control TransferFunction is "
+                       r"not an ofmpc.ARXModel; convert it with "
+                       r"ofmpc.ARXModel.from_control\(sys, dt=\.\.\.\)"):
+        ofmpc.MPC(control.tf([1.0], [1.0, 2.0, 1.0]), N=10)
+
+
+@pytest.mark.parametrize(("name", "ours"), [("Np", "N"), ("Nc", "Nu")])
+def test_mpc_horizon_under_matlab_name_names_ours(paper_model, name, ours):
+    with pytest.raises(InvalidOptionError, match=rf"MPC: unknown option '{name}'; the \w+ "
+                       rf"horizon is {ours} here \(as in the paper\): MPC\(model, {ours}=5\)"):
+        ofmpc.MPC(paper_model, **{name: 5})

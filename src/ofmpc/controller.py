@@ -27,7 +27,14 @@ from scipy.linalg.lapack import dtrtrs
 
 from ._runtime import FINITE_MESSAGE, reference, signal
 from ._setup import Built, Rung, checked_options, time_limit_option
-from ._validation import all_bounded, as_float_array, bounded_scalar
+from ._validation import (
+    all_bounded,
+    as_float_array,
+    bounded_scalar,
+    check_horizon_aliases,
+    from_control_hint,
+    is_control_system,
+)
 from .exceptions import (
     ConfigurationError,
     InvalidOptionError,
@@ -110,6 +117,9 @@ class MPC:
         T: Any = None,
         **options: Any,
     ) -> None:
+        if is_control_system(model):
+            raise ConfigurationError(f"model: {from_control_hint(model)}")
+        check_horizon_aliases(options)
         self._options = checked_options(options)
         if T is not None:  # the noise filter is the model's (its noise polynomial)
             with_filter = getattr(model, "with_noise_filter", None)
