@@ -175,3 +175,12 @@ def test_the_notes_the_budget_error_points_to_exist():
     notes = ofmpc.solvers.backend_notes()
     if "proxsuite" in available_backends():
         assert "proxsuite" in notes and notes["proxsuite"]
+
+
+def test_weights_and_folded_maps_cannot_be_edited_in_place():
+    mpc = MPC(PAPER, N=10, Qu=0.1)
+    for name in ("Qy_bar", "Qu_bar", "A_v", "K_c1", "K_g"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(mpc.problem, name)[0, 0] = 5.0
+    mpc.update_options(limit_tol=1e-7)  # the validated way rebuilds the problem
+    assert mpc.options["limit_tol"] == 1e-7

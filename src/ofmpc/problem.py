@@ -234,6 +234,22 @@ class Problem:
         self.K_gh = np.ascontiguousarray(self.QyG_T @ QyM)
         self._M_soft = np.ascontiguousarray(self.predictor.M[self.f_idx])
         self._fast_W, self._fast_E, self._fast_c = self._fast_path_rows()
+        self._freeze()
+
+    #: The constant data (set-up only): read-only once built, so that an edit of the
+    #: weights or the limit rows cannot silently disagree with the maps folded from them
+    #: (``MPC.update_limits`` / ``update_options`` rebuild them instead).  ``H``, ``C``
+    #: and the box stay writable: C solvers (DAQP) refuse read-only buffers; the backends
+    #: were given copies of them at set-up.
+    _CONSTANT = ("Qy_bar", "Qu_bar", "A_v", "QyG_T", "Qy_const", "l0", "u0", "row_O", "K_c1",
+                 "K_pw", "K_ph", "K_g", "K_gw", "K_gh", "_M_soft", "_fast_W", "_fast_E",
+                 "_fast_c", "slack_rows", "f_idx")
+
+    def _freeze(self) -> None:
+        for name in self._CONSTANT:
+            arr = getattr(self, name, None)
+            if isinstance(arr, np.ndarray):
+                arr.flags.writeable = False
 
     def _fast_path_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every finite limit as a row of ``W v - E h <= c`` for a plan ``v`` with zero
@@ -291,18 +307,19 @@ class Problem:
         return np.ascontiguousarray(V), idx, sign, c
 
     def qp_data(self) -> QPData:
-        """The constant QP data for a backend's ``setup``."""
+        """The constant QP data for a backend's ``setup`` (writable copies: solvers such as
+        DAQP take buffers they may write, and this problem's own arrays are read-only)."""
         A = None
         if self.ns == 0:
-            A = self.A_v
+            A = self.A_v.copy()
         return QPData(
-            H=self.H,
+            H=self.H.copy(),
             g=self.g.copy(),
-            C=self.C,
+            C=self.C.copy(),
             l=self.l.copy(),
             u=self.u.copy(),
-            lb=self.lb,
-            ub=self.ub,
+            lb=self.lb.copy(),
+            ub=self.ub.copy(),
             A=A,
         )
 
