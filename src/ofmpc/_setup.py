@@ -117,8 +117,10 @@ class Built:
 
 
 def _check_budget(chain: list[Backend], time_limit: float | None) -> None:
-    """A step budget needs backends that can be stopped (ProxSuite, most qpsolvers paths
-    cannot: they would run past it)."""
+    """Check that a step budget has backends that can be stopped.
+
+    ProxSuite and most qpsolvers paths cannot be stopped: they would run past it.
+    """
     if time_limit is None:
         return
     unbounded = [b.name for b in chain if not b.supports_time_limit]

@@ -165,8 +165,11 @@ class MPC:
             + self.problem.A_v.tobytes()).hexdigest()[:16]
 
     def _plausible(self, y: np.ndarray, w: Any, ua: np.ndarray | None) -> None:
-        """The data range (option ``data_range``: solvers misjudge feasible QPs built from
-        data near 1e12) and the plausibility window of ``u_applied``; state unchanged."""
+        """Check the data range and the plausibility window of ``u_applied``.
+
+        The data range is the option ``data_range`` (solvers misjudge feasible QPs built
+        from data near 1e12).  The controller's state is unchanged.
+        """
         rng = self._options["data_range"]
         for name, value in (("y", y), ("w", w)):
             size = abs(value) if type(value) in (float, int) else (
@@ -210,8 +213,10 @@ class MPC:
         return fresh(self._config["solver"]), fresh(self._config["qp_solver"])
 
     def update_limits(self, limits: Limits | None) -> None:
-        """Replace the limits; every row, bound and backend that depends on them is
-        rebuilt before the next step (the history and the last plan are kept).
+        """Replace the limits.
+
+        Every row, bound and backend that depends on them is rebuilt before the next step
+        (the history and the last plan are kept).
 
         Raises
         ------
@@ -240,17 +245,22 @@ class MPC:
         self._apply(built)
 
     def clone(self, **overrides: Any) -> MPC:
-        """A new controller of this configuration, ``overrides`` (constructor arguments)
-        applied, with fresh backends, at rest (not a copy of the run-time state)."""
+        """A new controller of this configuration, with ``overrides`` applied.
+
+        ``overrides`` are constructor arguments.  The new controller has fresh backends
+        and is at rest (not a copy of the run-time state).
+        """
         solver, qp_solver = self._chain()
         config = {**self._config, "solver": solver, "qp_solver": qp_solver,
                   **dict(self._options), **overrides}
         return type(self)(self.model, **config)
 
     def __reduce__(self) -> tuple[Any, ...]:
-        """Copies and pickles re-create the controller from its configuration, with fresh
-        backends set up from the problem data, and continue from :meth:`state` (the
-        record of the last step, ``last``, is not carried over)."""
+        """Copies and pickles re-create the controller from its configuration.
+
+        The copy has fresh backends set up from the problem data and continues from
+        :meth:`state` (the record of the last step, ``last``, is not carried over).
+        """
         solver, qp_solver = self._chain()
         config = {**self._config, "solver": solver, "qp_solver": qp_solver,
                   **dict(self._options)}
@@ -259,26 +269,32 @@ class MPC:
     # -- properties ---------------------------------------------------------------------
     @property
     def N(self) -> int:
+        """The prediction horizon: outputs ``y_{k+1} .. y_{k+N}`` are predicted."""
         return self.predictor.N
 
     @property
     def Nu(self) -> int:
+        """The control horizon: ``Nu`` moves are free (``du = 0`` after them)."""
         return self.predictor.Nu
 
     @property
     def No(self) -> int:
+        """The initial-insensitivity horizon: outputs ``y_{k+No+1} .. y_{k+N}`` are weighted."""
         return self.problem.No
 
     @property
     def ny(self) -> int:
+        """The number of outputs."""
         return self.predictor.ny
 
     @property
     def nu(self) -> int:
+        """The number of inputs."""
         return self.predictor.nu
 
     @property
     def form(self) -> str:
+        """``"incremental"`` (offset-free; ``Qu`` weighs ``du``) or ``"positional"``."""
         return self.predictor.form
 
     @property
@@ -396,8 +412,11 @@ class MPC:
 
     def _commit(self, h: np.ndarray, u: np.ndarray, primed: bool, t0: float,
                 **record: Any) -> np.ndarray:
-        """The one commit of :meth:`step` and :meth:`hold`: ``u_k`` shifted into the
-        history ``h``, the step counted, ``last`` recorded; returns a copy of ``u_k``."""
+        """Commit ``u_k``: the one commit of :meth:`step` and :meth:`hold`.
+
+        ``u_k`` is shifted into the history ``h``, the step counted and ``last`` recorded;
+        returns a copy of ``u_k``.
+        """
         self.predictor.push_input(h, u)
         self._primed = primed
         self.k += 1
@@ -519,9 +538,11 @@ class MPC:
 
     @staticmethod
     def _verify(rung: Rung, sol: Solution) -> tuple[Any, Status, str]:
-        """``(verdict, status, text)``: the verdict when the solver's point (or, stopped at
-        its iteration limit, its last iterate) proves optimal, else None with the status
-        to report and why."""
+        """Judge the solver's point: ``(verdict, status, text)``.
+
+        The verdict when the solver's point (or, stopped at its iteration limit, its last
+        iterate) proves optimal, else None with the status to report and why.
+        """
         P, raw = rung.problem, sol.raw_status
         if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
             x, status = sol.x, Status.INACCURATE
@@ -553,8 +574,11 @@ class MPC:
         return out
 
     def _fallback(self, u_prev, lo, hi, sol, solve_time: float) -> _Outcome:
-        """The documented fallback: previous plan shifted by one, first move clipped to the
-        hard limits; zero increment when there is no previous plan."""
+        """The documented fallback: the previous plan shifted by one move.
+
+        Its first move is clipped to the hard limits; a zero increment when there is no
+        previous plan.
+        """
         P, nu = self.problem, self.nu
         if self._plan is not None:
             v = self._shifted(self._plan)
@@ -704,9 +728,10 @@ class MPC:
         self.last = None
 
     def unconstrained_gain(self, first_move: bool = False) -> np.ndarray:
-        """The gain ``K = R1^{-1} K_c1`` of the unconstrained plan ``v = K d`` (eq. (31)), on
-        the step's data ``d = [w; h_k]`` (a constant reference, then the history in the
-        layout of :class:`~ofmpc.Predictor`); a copy.
+        """The gain ``K = R1^{-1} K_c1`` of the unconstrained plan ``v = K d`` (eq. (31)).
+
+        ``d = [w; h_k]`` is the step's data (a constant reference, then the history in the
+        layout of :class:`~ofmpc.Predictor`); the gain returned is a copy.
 
         ``first_move=True``: its first ``nu`` rows, the law ``v_0 = F d`` applied as
         ``u_k = u_{k-1} + v_0`` (incremental form) or ``u_k = v_0`` (positional).  The
@@ -717,8 +742,10 @@ class MPC:
         return np.ascontiguousarray(K[: self.nu] if first_move else K)
 
     def linear_law(self) -> Any:
-        """The unconstrained law as a discrete ``control.StateSpace`` from ``[w; y]`` to
-        ``u`` (exact to this controller's moves without limits; :func:`ofmpc.lti.linear_law`)."""
+        """The unconstrained law as a discrete ``control.StateSpace`` from ``[w; y]`` to ``u``.
+
+        Exact to this controller's moves without limits; see :func:`ofmpc.lti.linear_law`.
+        """
         from .lti import linear_law
 
         return linear_law(self)
@@ -766,7 +793,8 @@ def _scaled_solve(backend: Backend, P: Problem, warm: np.ndarray | None,
     problem, whose vectors are of order one for ``s`` the size of the data.  ``s`` is a
     power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
     QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
-    them.  The point (and a stopped solve's last iterate) comes back in the QP's units."""
+    them.  The point (and a stopped solve's last iterate) comes back in the QP's units.
+    """
     size = P.data_scale()
     if not size > _SCALE_FROM:  # the vectors are the library's own: the trusted entry
         return backend.solve_trusted(P.g, P.l, P.u, P.lb, P.ub, warm, budget)
@@ -779,8 +807,11 @@ def _scaled_solve(backend: Backend, P: Problem, warm: np.ndarray | None,
 
 
 def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:
-    """The Solution reported on a fallback: the last failure's status, every reason, and
-    the last rejected point of the configured rung (its hard-limit violation is reported)."""
+    """The Solution reported on a fallback.
+
+    It carries the last failure's status, every reason, and the last rejected point of the
+    configured rung (its hard-limit violation is reported).
+    """
     return Solution(x=point, status=status, raw_status="; ".join(failures))
 
 

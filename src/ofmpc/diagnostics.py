@@ -73,10 +73,12 @@ class Review:
 
     @property
     def errors(self) -> tuple[Finding, ...]:
+        """The findings of severity ``"error"``, in order."""
         return tuple(f for f in self.findings if f.severity == "error")
 
     @property
     def warnings(self) -> tuple[Finding, ...]:
+        """The findings of severity ``"warning"``, in order."""
         return tuple(f for f in self.findings if f.severity == "warning")
 
     @property
@@ -86,6 +88,7 @@ class Review:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The names of the checks, in order (``review[name]`` gives one finding)."""
         return tuple(f.name for f in self.findings)
 
     def __getitem__(self, name: str) -> Finding:
@@ -117,8 +120,11 @@ Outcome = tuple[str, str, "float | None"]
 
 @dataclass(frozen=True)
 class _Context:
-    """What the checks read: the controller, its resolved limits, the model's steady-state
-    gain (None for an integrating model), the dead times and the reference (or None)."""
+    """What the checks read.
+
+    The controller, its resolved limits, the model's steady-state gain (None for an
+    integrating model), the dead times and the reference (or None).
+    """
 
     mpc: MPC
     lim: Any
@@ -128,8 +134,11 @@ class _Context:
 
 
 def review(mpc: MPC, w: Any = None) -> Review:
-    """Check ``mpc``'s configuration; ``w`` (optional) is a constant reference to check
-    against the limits at steady state.  See :meth:`MPC.review`."""
+    """Check ``mpc``'s configuration.
+
+    ``w`` (optional) is a constant reference to check against the limits at steady state.
+    See :meth:`MPC.review`.
+    """
     w_arr = None if w is None else vector(w, mpc.ny, "w")
     try:
         G0: np.ndarray | None = mpc.model.dcgain()
@@ -165,8 +174,9 @@ def _conditioning(c: _Context) -> Outcome:
 
 
 def closed_loop_matrices(mpc: MPC) -> tuple[np.ndarray, np.ndarray]:
-    """``(Phi, Gam)`` of the loop of the unconstrained law with the model as the plant:
-    ``s_{k+1} = Phi s_k + Gam w`` for a constant reference ``w``.
+    """``(Phi, Gam)`` of the loop of the unconstrained law with the model as the plant.
+
+    The loop is ``s_{k+1} = Phi s_k + Gam w`` for a constant reference ``w``.
 
     The loop state ``s_k`` is the controller's history ``h_k`` (layout of its predictor)
     for an ARX model, whose outputs are a function of it (eq. (4)), and ``[x_k; h_k]``
@@ -242,9 +252,12 @@ def _closed_loop(c: _Context) -> Outcome:
 
 
 def _margins(c: _Context) -> Outcome:
-    """Reported as information, with the classic guidelines (``M_s <= 2``, i.e. 6 dB;
-    GM >= 2, 6 dB; PM >= 30 deg) named when the loop falls short of them: they are rules
-    of thumb, not faults, and the closed-loop stability has its own check."""
+    """Report the loop's robustness margins as information.
+
+    The classic guidelines (``M_s <= 2``, i.e. 6 dB; GM >= 2, 6 dB; PM >= 30 deg) are
+    named when the loop falls short of them: they are rules of thumb, not faults, and the
+    closed-loop stability has its own check.
+    """
     from .exceptions import ConfigurationError
     from .lti import loop_margins
 
@@ -287,8 +300,10 @@ def _steady_state_gain(c: _Context) -> Outcome:
 
 
 def dead_times(mpc: MPC) -> np.ndarray:
-    """Input dead times in samples: ``y_{k+d+1}`` is the first output that ``u_k`` moves
-    (the smallest over the outputs); ``-1`` for an input with no effect at all.
+    """Input dead times in samples.
+
+    ``y_{k+d+1}`` is the first output that ``u_k`` moves (the smallest over the outputs);
+    ``-1`` for an input with no effect at all.
 
     From the leading zero ``B_i`` of an ARX model; for another model from the first
     move's column of the predictor's ``G`` (so ``-1`` there means no effect within N).
@@ -423,7 +438,7 @@ def _rate_vs_range(c: _Context) -> Outcome:
 
 
 def _feasible(c: _Context, y_lo: np.ndarray, y_hi: np.ndarray) -> bool:
-    """Is there a u in [u_min, u_max] with y_lo <= G0 u <= y_hi (an LP)?"""
+    """Whether some u in [u_min, u_max] has y_lo <= G0 u <= y_hi (an LP)."""
     G0, lim = c.G0, c.lim
     if G0 is None:  # integrating model: the callers do not ask
         return False
@@ -528,9 +543,12 @@ _CHECKS = (
     ("time_budget", _time_budget),
 )
 def _nominal_transient(c: _Context) -> tuple[np.ndarray, float] | None:
-    """The nominal transient from rest to ``w`` with the output limits made hard (the
-    model as plant, ``3 N`` steps): the outputs and the largest multiplier of an output
-    row, in the units of ``J`` (the QP's are ``J/2``).  None when it cannot run."""
+    """The nominal transient from rest to ``w`` with the output limits made hard.
+
+    The model is the plant, for ``3 N`` steps.  Returns the outputs and the largest
+    multiplier of an output row, in the units of ``J`` (the QP's are ``J/2``); None when it
+    cannot run.
+    """
     from dataclasses import replace
 
     from .controller import MPC
