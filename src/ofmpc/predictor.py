@@ -1,10 +1,10 @@
-"""Equations of predictions, built once per (model, N, Nu) -- paper eq. (10)-(22).
+r"""Equations of predictions, built once per (model, N, Nu) -- paper eq. (10)-(22).
 
 Both forms write the stacked predictions ``y_hat = [y_{k+1}; ...; y_{k+N}]`` as
 
 .. math::
 
-    \\hat{y} = f + G v, \\qquad f = M h_k
+    \hat{y} = f + G v, \qquad f = M h_k
 
 where ``h_k`` is the controller's raw history vector (layout below), ``v`` the plan and
 ``M``, ``G`` constant matrices.
@@ -30,14 +30,14 @@ Noise filter
 A model with a noise filter ``T = [1, t_1, ..., t_m]`` (:class:`~ofmpc.ARXModel`'s ``T``,
 the observer polynomial of GPC; Clarke, Mohtadi and Tuffs, *Automatica* 23(2), 1987)
 takes the output noise as :math:`T(z^{-1}) e_k` instead of the white :math:`e_k` of
-eq. (2), i.e. the CARIMA model :math:`A \\Delta y_k = B \\Delta u_k + T e_k`.  The
+eq. (2), i.e. the CARIMA model :math:`A \Delta y_k = B \Delta u_k + T e_k`.  The
 filtered signals :math:`y^f = y / T`, :math:`u^f = u / T` then follow eq. (4) with white
 noise, so eq. (10)-(17) apply to them unchanged: with ``y^f_k`` as the anchor (eq. (15)),
 
 .. math::
 
-    \\hat{y}^f_{k+j} = y^f_k + \\sum_{l=1}^{j} \\Delta\\hat{y}^f_{k+l}, \\qquad
-    \\hat{y}_{k+j} = \\sum_{i=0}^{m} t_i \\hat{y}^f_{k+j-i} \\quad (t_0 = 1)
+    \hat{y}^f_{k+j} = y^f_k + \sum_{l=1}^{j} \Delta\hat{y}^f_{k+l}, \qquad
+    \hat{y}_{k+j} = \sum_{i=0}^{m} t_i \hat{y}^f_{k+j-i} \quad (t_0 = 1)
 
 with the measured filtered values where ``k + j - i <= k``.  The forced part is that of
 the model (``T`` cancels against ``1/T``), so ``G`` is unchanged and only ``M`` changes:
@@ -146,8 +146,10 @@ class Predictor:
         return y_hist, u_hist
 
     def steady_history(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """A history at rest: every past output equal to ``y``, every past input to ``u``
-        (and, with a noise filter, the filtered ones equal to ``y / T(1)``, ``u / T(1)``)."""
+        """A history at rest: every past output equal to ``y``, every past input to ``u``.
+
+        With a noise filter, the filtered ones equal ``y / T(1)`` and ``u / T(1)``.
+        """
         raw = [np.tile(y, self.n + 1), np.tile(u, self.n)]
         if not self._p:
             return np.concatenate(raw)
@@ -194,8 +196,11 @@ class Predictor:
 
     def _measure_filtered(self, h: np.ndarray, out: np.ndarray, y: np.ndarray,
                           primed: bool) -> None:
-        """:meth:`measure` with a noise filter: ``y^f_{k-1} = y_{k-1} - sum_i t_i
-        y^f_{k-1-i}`` enters the filtered outputs, ``y_k`` the raw ones."""
+        """:meth:`measure` with a noise filter.
+
+        ``y^f_{k-1} = y_{k-1} - sum_i t_i y^f_{k-1-i}`` enters the filtered outputs,
+        ``y_k`` the raw ones.
+        """
         ny, o, raw = self.ny, self._o, self.raw_size
         out[o:] = h[o:]
         yf = out[raw : raw + self._p * ny].reshape(self._p, ny)
@@ -257,8 +262,11 @@ class Predictor:
         return self._propagate_positional(y_hist, u_hist, v)
 
     def _propagate_increments(self, y_k, dy, du_past, dv) -> np.ndarray:
-        """Eq. (11)-(17): ``dy_{k+j} = sum_i B_i du_{k+j-i} - A_i dy_{k+j-i}``,
-        ``y_{k+j} = y_{k+j-1} + dy_{k+j}``."""
+        """The incremental predictions of eq. (11)-(17).
+
+        ``dy_{k+j} = sum_i B_i du_{k+j-i} - A_i dy_{k+j-i}``,
+        ``y_{k+j} = y_{k+j-1} + dy_{k+j}``.
+        """
         n, N, Nu = self.n, self.N, self.Nu
         A, B = self.model.A, self.model.B
         p = y_k.shape[-1]
@@ -279,8 +287,11 @@ class Predictor:
         return out.reshape(N * self.ny, p)
 
     def _filtered_free_response(self) -> np.ndarray:
-        """``M`` with a noise filter (module docstring): eq. (11)-(17) on the filtered
-        past, future ``u`` held at ``u_{k-1}`` (``du = 0``), then multiplied by ``T``."""
+        """``M`` with a noise filter (see the module docstring).
+
+        Eq. (11)-(17) on the filtered past, future ``u`` held at ``u_{k-1}`` (``du = 0``),
+        then multiplied by ``T``.
+        """
         n, N, ny, nu = self.n, self.N, self.ny, self.nu
         t, m = self.T, self.T.size - 1
         H = self.history_size

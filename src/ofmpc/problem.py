@@ -236,9 +236,11 @@ class Problem:
         self._fast_W, self._fast_E, self._fast_c = self._fast_path_rows()
 
     def _fast_path_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every finite limit as a row of ``W v - E h <= c`` for a plan ``v`` with zero
-        slacks: the box on ``v``, the hard rows (their bounds move with ``u_{k-1}``, which is
-        part of ``h``) and the soft output rows (their bounds move with ``f = M h``)."""
+        """Every finite limit as a row of ``W v - E h <= c`` for a plan ``v`` with zero slacks.
+
+        The rows are the box on ``v``, the hard rows (their bounds move with ``u_{k-1}``,
+        which is part of ``h``) and the soft output rows (their bounds move with ``f = M h``).
+        """
         nv, m, P = self.nv, self.m_hard, self.predictor
         H = P.history_size
         uslot = P.input_slice
@@ -274,8 +276,11 @@ class Problem:
         return bool((self._fast_W @ v + self._fast_E @ h <= self._fast_c).all())
 
     def _verification_rows(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(V, idx, sign, c)``: rows ``V z <= c`` for every finite bound (box, then the
-        first ``m`` limit rows); ``c``'s row part is ``sign * lu[idx]`` per step."""
+        """``(V, idx, sign, c)``: rows ``V z <= c`` for every finite bound.
+
+        The box rows come first, then the first ``m`` limit rows; ``c``'s row part is
+        ``sign * lu[idx]`` per step.
+        """
         nz, M = self.nz, self.C.shape[0]
         eye = np.eye(nz)
         lbf = np.nonzero(np.isfinite(self.lb))[0]
@@ -334,8 +339,11 @@ class Problem:
             np.subtract(self.u0[m:], fy, out=self.u[m:])
 
     def step_vectors(self, d: np.ndarray, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray) -> None:
-        """:meth:`qp_vectors` without forming ``f`` or ``b``: ``g_v = K_g [w; h]`` through the
-        maps folded at set-up (a preview ``w`` uses ``K_gw w + K_gh h``), and the row bounds."""
+        """:meth:`qp_vectors` without forming ``f`` or ``b``.
+
+        ``g_v = K_g [w; h]`` through the maps folded at set-up (a preview ``w`` uses
+        ``K_gw w + K_gh h``), and the row bounds.
+        """
         gv = self.g[: self.nv]
         if w.shape[0] == self.predictor.ny:
             np.dot(self.K_g, d, out=gv)
@@ -353,11 +361,14 @@ class Problem:
             np.subtract(self.u0[m:], fy, out=self.u[m:])
 
     def recovering(self, out: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        """Let the inputs ``out`` (beyond their range farther than one move returns) recover
-        while the others are optimised: this step's amplitude rows of each such input are
-        moved to where its recovery move at the rate limit takes it (``du = du_max`` from
-        below, ``du_min`` from above), so the QP keeps every other limit and fixes that
-        input's first move.  Call after :meth:`step_vectors`; incremental form only."""
+        """Let the inputs ``out`` recover while the others are optimised.
+
+        ``out`` are the inputs beyond their range farther than one move returns.  This
+        step's amplitude rows of each such input are moved to where its recovery move at
+        the rate limit takes it (``du = du_max`` from below, ``du_min`` from above), so the
+        QP keeps every other limit and fixes that input's first move.  Call after
+        :meth:`step_vectors`; incremental form only.
+        """
         move = np.where(lo > 0, hi, lo)  # as the controller's recovery
         m = self.m_hard
         for c in np.flatnonzero(out):
@@ -368,9 +379,11 @@ class Problem:
                 self.l[rows] = np.minimum(self.l[rows], move[c])
 
     def violation(self, z: np.ndarray, tol: float = 0.0, soft: bool = True) -> float:
-        """Largest violation of the current step's limits by ``z`` beyond ``tol`` (relative to
-        ``max(1, |bound|)``), 0.0 when all are met, ``inf`` for a non-finite ``z``.
-        ``soft=False`` skips the output rows (the library's verification of a QP plan).
+        """Largest violation of the current step's limits by ``z`` beyond ``tol``.
+
+        ``tol`` is relative to ``max(1, |bound|)``; 0.0 when all are met, ``inf`` for a
+        non-finite ``z``.  ``soft=False`` skips the output rows (the library's verification
+        of a QP plan).
 
         Every finite bound is one row of ``V z <= c`` (built at set-up: ``-I``/``I`` rows for
         the box, ``-C``/``C`` rows for the limit rows); per call one product and a gather of

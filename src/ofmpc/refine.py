@@ -137,7 +137,7 @@ class ActiveSetCheck:
         self._map_bytes = 0
 
     def bounds(self, l: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """This step's bounds of every row (box rows first)."""
+        """The bounds of every row in this step (box rows first)."""
         return np.concatenate([self._lb, l]), np.concatenate([self._ub, u])
 
     def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray,
@@ -237,8 +237,11 @@ class ActiveSetCheck:
     def _search(self, side: np.ndarray, t: np.ndarray, x: np.ndarray, g: np.ndarray,
                 lo: np.ndarray, hi: np.ndarray, slo: np.ndarray, shi: np.ndarray,
                 gscale: float) -> tuple[Verdict | None, Any, np.ndarray]:  # noqa: PLR0913
-        """Steps 2-5 of the module docstring from the guess ``side``: ``(accepted verdict
-        or None, the last residuals or a rejecting verdict, the last side)``."""
+        """Steps 2-5 of the module docstring from the guess ``side``.
+
+        Returns ``(accepted verdict or None, the last residuals or a rejecting verdict,
+        the last side)``.
+        """
         last: tuple[float, float, float] = (np.inf, np.inf, np.inf)
         for changes in range(self.max_changes + 1):
             A = np.nonzero(side)[0]
@@ -283,8 +286,10 @@ class ActiveSetCheck:
         return None, last, side
 
     def _map(self, act: np.ndarray, equal: np.ndarray) -> _Map | None:
-        """The affine map of the active set ``(act, equal)`` (None when its system is
-        ill-conditioned: that set always goes the general way), kept for later steps."""
+        """The affine map of the active set ``(act, equal)``, kept for later steps.
+
+        None when its system is ill-conditioned: that set always goes the general way.
+        """
         side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
         made = _Map.build(self, side)
         if self._map_bytes > _MAP_BUDGET:  # a bounded memory: start afresh
@@ -296,9 +301,12 @@ class ActiveSetCheck:
 
     def _verify_point(self, x: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                       slo: np.ndarray, shi: np.ndarray, gscale: float) -> Verdict | None:
-        """The solver's point itself, when it satisfies the KKT conditions to ``tol``
-        (multipliers of the right signs by NNLS on its active rows).  The last resort for
-        an ill-conditioned active set, whose refinement loses more than the solver had."""
+        """The solver's point itself, when it satisfies the KKT conditions to ``tol``.
+
+        The multipliers of the right signs come from NNLS on its active rows.  The last
+        resort for an ill-conditioned active set, whose refinement loses more than the
+        solver had.
+        """
         r = self.rows @ x
         primal = max(float(((r - hi) / shi).max(initial=0.0)),
                      float(((lo - r) / slo).max(initial=0.0)), 0.0)

@@ -57,9 +57,6 @@ class StepInfo:
         Step index (0 for the first step after a reset).
     u, du
         The applied input ``u_k`` and its increment ``u_k - u_{k-1}``.
-    plan
-        The optimised plan, shape ``(Nu, nu)``: increments (incremental form) or
-        amplitudes (positional form); after a fallback, the plan actually applied.
     slack
         Soft output-limit slacks, one per limited output channel.
     status, raw_status
@@ -85,16 +82,9 @@ class StepInfo:
     verdict
         The optimality check of a QP plan (:class:`~ofmpc.refine.Verdict`: KKT residuals,
         active-set corrections); None on the other paths.
-    y_pred
-        Predicted outputs ``y_{k+1} .. y_{k+N}`` under ``plan``, shape ``(N, ny)``
-        (computed on first access).
-    cost
-        ``J`` of eq. (25) for ``plan`` (plus the soft-limit penalty); on the QR paths the
-        squared norm of the loss vector ``c2`` of eq. (31) (computed on first access).
-    active_limits
-        The limits the plan meets with equality, as :class:`ActiveLimit` by signal,
-        horizon step and bound, within the controller's ``limit_tol`` relative to
-        ``max(1, |bound|)`` (computed on first access; see :meth:`find_active_limits`).
+
+    The plan, predictions, cost and active limits are the properties :attr:`plan`,
+    :attr:`y_pred`, :attr:`cost` and :attr:`active_limits`.
     """
 
     __slots__ = (
@@ -156,13 +146,20 @@ class StepInfo:
 
     @property
     def plan(self) -> np.ndarray:
+        """The optimised plan, shape ``(Nu, nu)``.
+
+        Increments (incremental form) or amplitudes (positional form); after a fallback,
+        the plan actually applied.
+        """
         P = self._problem
         return self.z[: P.nv].reshape(P.predictor.Nu, P.predictor.nu)
 
     @property
     def slack(self) -> np.ndarray:
-        """Output-limit slacks, shape ``(N, ny)``: ``s_{j,c}`` at row ``j - 1`` (zero where
-        the output has no soft limit or the row is not in the QP)."""
+        """Output-limit slacks, shape ``(N, ny)``: ``s_{j,c}`` at row ``j - 1``.
+
+        Zero where the output has no soft limit or the row is not in the QP.
+        """
         P = self._problem
         pred = P.predictor
         s = np.zeros(pred.N * pred.ny)
@@ -183,6 +180,10 @@ class StepInfo:
 
     @property
     def y_pred(self) -> np.ndarray:
+        """Predicted outputs ``y_{k+1} .. y_{k+N}`` under :attr:`plan`, shape ``(N, ny)``.
+
+        Computed on first access (``y_hat = M h_k + G v``, eq. (19)-(22)).
+        """
         if "y_pred" not in self._cache:
             pred = self._problem.predictor
             yp = pred.M @ self.history + pred.G @ self.z[: self._problem.nv]
@@ -191,6 +192,11 @@ class StepInfo:
 
     @property
     def cost(self) -> float:
+        """``J`` of eq. (25) for :attr:`plan`, plus the soft-limit penalty.
+
+        On the QR paths the squared norm of the loss vector ``c2`` of eq. (31); NaN after
+        :meth:`~ofmpc.MPC.hold`.  Computed on first access.
+        """
         if "cost" not in self._cache:
             P = self._problem
             if self.path == "hold":
@@ -206,13 +212,20 @@ class StepInfo:
 
     @property
     def active_limits(self) -> tuple[ActiveLimit, ...]:
+        """The limits the plan meets with equality, as :class:`ActiveLimit`.
+
+        Ordered by signal, horizon step and bound, within the controller's ``limit_tol``
+        relative to ``max(1, |bound|)``.  Computed on first access; see
+        :meth:`find_active_limits`.
+        """
         if "active" not in self._cache:
             self._cache["active"] = self.find_active_limits(self._limit_tol)
         return self._cache["active"]  # type: ignore[no-any-return]
 
     def find_active_limits(self, tol: float = 1e-6) -> tuple[ActiveLimit, ...]:
-        """The limits that ``plan`` meets within ``tol`` (relative to ``max(1, |bound|)``),
-        ordered by signal (``du``, ``u``, ``y``), horizon step, channel and bound.
+        """The limits that ``plan`` meets within ``tol`` (relative to ``max(1, |bound|)``).
+
+        They are ordered by signal (``du``, ``u``, ``y``), horizon step, channel and bound.
 
         The bounds are this step's: the increment and amplitude limits over the control
         horizon (amplitudes ``u_{k+j} = u_{k-1} + du_k + ... + du_{k+j}`` from this step's
