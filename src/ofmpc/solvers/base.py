@@ -1,11 +1,11 @@
-"""The one interface every backend implements.
+r"""The one interface every backend implements.
 
 All backends solve the same dense QP
 
 .. math::
 
-    \\min_z \\tfrac12 z^T H z + g^T z \\quad \\text{s.t.} \\quad
-    l \\le C z \\le u, \\qquad lb \\le z \\le ub
+    \min_z \tfrac12 z^T H z + g^T z \quad \text{s.t.} \quad
+    l \le C z \le u, \qquad lb \le z \le ub
 
 ``H`` (symmetric positive semidefinite; dense or ``scipy.sparse``), ``C`` (dense or
 sparse) and the *pattern* of infinite entries of ``l, u, lb, ub`` are fixed at
@@ -120,13 +120,16 @@ class Solution:
 
     @property
     def found(self) -> bool:
+        """True when the status is :attr:`Status.OPTIMAL`."""
         return self.status is Status.OPTIMAL
 
     @cached_property
     def residuals(self) -> Residuals | None:
-        """Primal and dual residuals and duality gap of ``x``, computed by the layer on
-        first access (:func:`.kkt.residuals`); with duals fitted on the active set when
-        the solver gave none.  ``None`` when ``x`` is not a finite vector."""
+        """Primal and dual residuals and duality gap of ``x``, computed by the layer.
+
+        Computed on first access (:func:`.kkt.residuals`), with duals fitted on the active
+        set when the solver gave none.  ``None`` when ``x`` is not a finite vector.
+        """
         data, x = self.data, self.x
         if data is None or x.shape != (data.n,) or not np.isfinite(x).all():
             return None
@@ -136,8 +139,10 @@ class Solution:
         return residuals(data, x, y, yb)
 
     def is_optimal(self, eps: float = ACCURACY) -> bool:
-        """The residuals are within ``eps`` (relative, :meth:`.kkt.Residuals.within`),
-        whatever the status says."""
+        """Whether the residuals are within ``eps``, whatever the status says.
+
+        ``eps`` is relative (:meth:`.kkt.Residuals.within`).
+        """
         res = self.residuals
         return res is not None and res.within(eps)
 
@@ -165,13 +170,16 @@ class QPData:
 
     @property
     def n(self) -> int:
+        """The number of variables (the order of ``H``)."""
         return int(self.H.shape[0])
 
     @property
     def m(self) -> int:
+        """The number of constraint rows (of ``C``)."""
         return int(self.C.shape[0])
 
     def objective(self, x: np.ndarray, g: np.ndarray) -> float:
+        """The QP's objective ``1/2 x'Hx + g'x`` at ``x`` for the linear term ``g``."""
         return float(0.5 * x @ np.asarray(self.H @ x).reshape(-1) + g @ x)
 
 
@@ -367,9 +375,12 @@ class Backend(ABC):
 
     def _lean(self, x: Any, status: Status, raw: str, iterations: int, t: float,
               step: tuple[Any, ...], y_rows: Any = None, y_box: Any = None) -> Solution:
-        """The :class:`Solution` of a trusted solve (:meth:`solve_trusted`): an OPTIMAL or
-        INACCURATE finite point without objective or step data; any other outcome by the
-        rules of :meth:`solve` (:meth:`_finish`, the certificate check)."""
+        """The :class:`Solution` of a trusted solve (:meth:`solve_trusted`).
+
+        An OPTIMAL or INACCURATE finite point comes without objective or step data; any
+        other outcome by the rules of :meth:`solve` (:meth:`_finish`, the certificate
+        check).
+        """
         if (status is Status.OPTIMAL or status is Status.INACCURATE) and not self.verify:
             x = np.asarray(x, dtype=float)
             if self.qp is not None and x.shape == (self.qp.n,) and math.isfinite(x @ x):
@@ -464,7 +475,7 @@ class Backend(ABC):
                         data=self._data(self._step))
 
     def _data(self, step: tuple[Any, ...]) -> StepData:
-        """This call's :class:`~.kkt.StepData` (``step = (g, l, u, lb, ub)``)."""
+        """The :class:`~.kkt.StepData` of this call (``step = (g, l, u, lb, ub)``)."""
         g, l, u, lb, ub = step  # noqa: E741
         H, C = self._kkt
         return StepData(H, C, g, l, u, lb, ub, owner=self._token)

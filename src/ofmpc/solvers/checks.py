@@ -81,8 +81,11 @@ def _finite(M: Any) -> bool:
 
 
 def hessian_eigenvalues(H: Any) -> tuple[float, float] | None:
-    """``None`` when ``H`` (symmetric) is positive definite (Cholesky succeeds), else its
-    smallest and largest eigenvalues."""
+    """``None`` when ``H`` (symmetric) is positive definite, else its extreme eigenvalues.
+
+    Positive definite means that the Cholesky factorisation succeeds; otherwise the
+    smallest and largest eigenvalues are returned.
+    """
     dense = H.toarray() if sp.issparse(H) and H.shape[0] <= _DENSE_CHECK_MAX else H
     if sp.issparse(dense):
         from scipy.sparse.linalg import eigsh

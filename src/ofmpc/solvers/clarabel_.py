@@ -1,13 +1,13 @@
-"""Clarabel: an interior-point solver, set up once with a fixed row structure.
+r"""Clarabel: an interior-point solver, set up once with a fixed row structure.
 
 Clarabel takes ``A z + s = b`` with ``s`` in a product of cones.  The rows of ``C`` and
 the box (``[C; I]``, bounds ``lo = [l; lb]``, ``hi = [u; ub]``) are stacked as
 
 .. math::
 
-    E z + s = lo_E \\;(s = 0), \\qquad
-    \\begin{bmatrix} K \\\\ -K \\end{bmatrix} z + s =
-    \\begin{bmatrix} hi_K \\\\ -lo_K \\end{bmatrix} \\;(s \\ge 0)
+    E z + s = lo_E \;(s = 0), \qquad
+    \begin{bmatrix} K \\ -K \end{bmatrix} z + s =
+    \begin{bmatrix} hi_K \\ -lo_K \end{bmatrix} \;(s \ge 0)
 
 where ``E`` are the equality rows at set-up (``l_i = u_i``: a ``ZeroConeT``; splitting
 them into two inequalities made Clarabel 2.5x slower) and ``K`` the others; a side that

@@ -141,6 +141,10 @@ class DAQPBackend(Backend):
                             None if lam is None else lam[n:], None if lam is None else lam[:n])
 
     def solve_trusted(self, g, l, u, lb, ub, warm_start=None, time_limit=None) -> Solution:  # noqa: E741
+        """:meth:`Backend.solve_trusted`: DAQP's update and solve, without re-validation.
+
+        Goes the way of :meth:`solve` before :meth:`setup` and with ``verify`` on.
+        """
         if self.qp is None or self.verify:
             return self.solve(g, l, u, lb, ub, warm_start=warm_start, time_limit=time_limit)
         t0 = time.perf_counter()
@@ -153,8 +157,11 @@ class DAQPBackend(Backend):
                           None if lam is None else lam[n:], None if lam is None else lam[:n])
 
     def _run(self, g, l, u, lb, ub, time_limit, t0) -> Any:  # noqa: E741
-        """Update and solve: ``(x, status, text, iterations, seconds, lam)`` or a failed
-        :class:`Solution`."""
+        """Update and solve.
+
+        Returns ``(x, status, text, iterations, seconds, lam)`` or a failed
+        :class:`Solution`.
+        """
         try:
             limit = self._limit(time_limit)
             if limit != self._time_limit:

@@ -1,28 +1,28 @@
-"""The layer's own judgement of a solve: KKT residuals, dual estimates, Farkas certificates.
+r"""The layer's own judgement of a solve: KKT residuals, dual estimates, Farkas certificates.
 
 For the QP of :mod:`ofmpc.solvers.base`,
 
 .. math::
 
-    \\min_z \\tfrac12 z^T H z + g^T z \\quad \\text{s.t.} \\quad
-    l \\le C z \\le u, \\qquad lb \\le z \\le ub,
+    \min_z \tfrac12 z^T H z + g^T z \quad \text{s.t.} \quad
+    l \le C z \le u, \qquad lb \le z \le ub,
 
 the sign convention of the duals, one for every backend, is
 
 .. math::
 
-    H z + g + C^T y + y_{box} = 0, \\qquad
-    y_i \\ge 0 \\text{ where } (Cz)_i = u_i, \\quad y_i \\le 0 \\text{ where } (Cz)_i = l_i
+    H z + g + C^T y + y_{box} = 0, \qquad
+    y_i \ge 0 \text{ where } (Cz)_i = u_i, \quad y_i \le 0 \text{ where } (Cz)_i = l_i
 
 (the same for ``y_box`` on ``lb, ub``; an equality row ``l_i = u_i`` takes either sign).
-Writing :math:`\\sigma(y) = u^T y^+ + l^T y^- + ub^T y_{box}^+ + lb^T y_{box}^-` (``y^+``,
+Writing :math:`\sigma(y) = u^T y^+ + l^T y^- + ub^T y_{box}^+ + lb^T y_{box}^-` (``y^+``,
 ``y^-`` the positive and negative parts) for the support function of the bounds, the
 residuals computed here are
 
-* primal: :math:`\\max(0, l - Cz, Cz - u, lb - z, z - ub)` (infinity norm);
-* dual: :math:`\\|H z + g + C^T y + y_{box}\\|_\\infty`;
-* duality gap: :math:`|z^T H z + g^T z + \\sigma(y)|` (primal minus dual objective; at a
-  feasible, stationary point it is the complementarity :math:`\\sum y^+(u - Cz) +
+* primal: :math:`\max(0, l - Cz, Cz - u, lb - z, z - ub)` (infinity norm);
+* dual: :math:`\|H z + g + C^T y + y_{box}\|_\infty`;
+* duality gap: :math:`|z^T H z + g^T z + \sigma(y)|` (primal minus dual objective; at a
+  feasible, stationary point it is the complementarity :math:`\sum y^+(u - Cz) +
   |y^-|(Cz - l)`).
 
 A dual on an infinite side (``y_i > 0`` with ``u_i = inf``) is not dual feasible: it is
@@ -31,8 +31,8 @@ is judged relative to the size of its terms, as OSQP judges its own
 (:meth:`Residuals.within`).
 
 A certificate of primal infeasibility is a ``(y, y_box)`` with ``C^T y + y_box = 0`` and
-:math:`\\sigma(y) < 0`: every feasible ``z`` would give :math:`0 = y^T C z + y_{box}^T z
-\\le \\sigma(y)`.  :func:`certificate_error` checks one.
+:math:`\sigma(y) < 0`: every feasible ``z`` would give :math:`0 = y^T C z + y_{box}^T z
+\le \sigma(y)`.  :func:`certificate_error` checks one.
 """
 
 from __future__ import annotations
@@ -223,12 +223,12 @@ def _active(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 def certificate_error(data: StepData, y: Any, y_box: Any,
                       tol: float = CERTIFICATE_TOL) -> str:
-    """Why ``(y, y_box)`` does not prove the bounds of ``data`` infeasible; ``""`` if it does.
+    r"""Why ``(y, y_box)`` does not prove the bounds of ``data`` infeasible; ``""`` if it does.
 
     Components on infinite sides are dropped.  The stationarity residual ``r = C^T y +
     y_box`` is moved onto ``y_box`` wherever the needed side of the box is finite (that
     makes the certificate exact there); the rest must be at most ``tol`` relative to
-    ``|C|^T |y|``, and :math:`\\sigma(y)` must be below ``-tol`` relative to the sum of
+    ``|C|^T |y|``, and :math:`\sigma(y)` must be below ``-tol`` relative to the sum of
     its terms' magnitudes.
     """
     g, l, u, lb, ub = data.split()

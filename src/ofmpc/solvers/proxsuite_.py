@@ -148,6 +148,7 @@ class ProxSuiteBackend(Backend):
 
     @property
     def limitations(self) -> str:
+        """Why ProxSuite is not among the default choices: it has no time limit."""
         return ("proxsuite: ProxQP has no time limit; only its iteration limits "
                 f"(max_iter = {self.options['max_iter']} x max_iter_in = "
                 f"{self.options['max_iter_in']}) bound a solve, which took seconds on "

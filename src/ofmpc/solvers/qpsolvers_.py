@@ -122,11 +122,13 @@ class QPSolversBackend(Backend):
 
     @property
     def time_bounded(self) -> bool:
+        """The solver has a time option and a time limit is set for it."""
         timed = TIME_OPTION.get(self.solver)
         return timed is not None and self.options.get(timed) is not None
 
     @property
     def limitations(self) -> str:
+        """Why this solver is not among the default choices (``""`` when it may be)."""
         if self.solver in LOW_ACCURACY:
             return f"qpsolvers:{self.solver}: {LOW_ACCURACY[self.solver]}"
         if not self.time_bounded:
@@ -165,7 +167,10 @@ class QPSolversBackend(Backend):
         return problem, (eq, up, lo, box_up, box_lo, native)
 
     def _duals(self, result: Any, parts: tuple[Any, ...]) -> tuple[Any, Any]:
-        """qpsolvers' ``y, z, z_box`` mapped onto ``(y_rows, y_box)`` (None if missing)."""
+        """The duals ``y, z, z_box`` of qpsolvers mapped onto ``(y_rows, y_box)``.
+
+        None where they are missing.
+        """
         eq, up, lo, box_up, box_lo, native = parts
         z = getattr(result, "z", None)
         z = np.zeros(0) if z is None and not (up.any() or lo.any() or not native) else z
