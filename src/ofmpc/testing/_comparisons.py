@@ -1,5 +1,8 @@
-"""Invariants that compare controllers step by step: backends against QR, backends against
-each other, warm against cold starts (replayed on the same recorded data)."""
+"""Invariants that compare controllers step by step.
+
+Backends against QR, backends against each other, warm against cold starts (replayed on
+the same recorded data).
+"""
 
 from __future__ import annotations
 
@@ -99,8 +102,11 @@ def _compare(
 
 
 def _inactive_limits(mpc: Any, records: Sequence[StepRecord]) -> Limits:
-    """Limits that no recorded plan comes near: wide boxes around every planned ``du``,
-    ``u`` and predicted ``y`` (so the QP data have every kind of row, none active)."""
+    """Limits that no recorded plan comes near.
+
+    Wide boxes around every planned ``du``, ``u`` and predicted ``y`` (so the QP data have
+    every kind of row, none active).
+    """
     du, u, y = [], [], []
     for r in records:
         moves, amplitudes = planned_moves(r.info.plan, r.u_prev, mpc.form)

@@ -17,9 +17,11 @@ from ..problem import first_reachable
 
 
 def limited_rows(mpc: Any) -> np.ndarray:
-    """``(N, ny)`` mask of the predictions an output limit applies to: per limited output,
-    the steps from :func:`ofmpc.problem.first_reachable` on (the documented rule: dead time
-    and the relative-degree start of the response are left out)."""
+    """``(N, ny)`` mask of the predictions an output limit applies to.
+
+    Per limited output, the steps from :func:`ofmpc.problem.first_reachable` on (the
+    documented rule: dead time and the relative-degree start of the response are left out).
+    """
     pred = mpc.predictor
     G = np.asarray(pred.G)
     ny, nu = pred.ny, pred.nu
@@ -32,15 +34,19 @@ def limited_rows(mpc: Any) -> np.ndarray:
 
 
 def output_excess(mpc: Any, y: np.ndarray, lim: ResolvedLimits) -> np.ndarray:
-    """``(N, ny)`` excess of the predictions ``y`` over the output limits, on the limited
-    rows (zero elsewhere)."""
+    """``(N, ny)`` excess of the predictions ``y`` over the output limits.
+
+    On the limited rows; zero elsewhere.
+    """
     exc = np.maximum(np.maximum(lim.y_min - y, y - lim.y_max), 0.0)
     return np.where(limited_rows(mpc), exc, 0.0)
 
 
 def within_limited_rows(mpc: Any, y: np.ndarray, lim: ResolvedLimits) -> np.ndarray:
-    """``y`` with the rows no limit applies to moved inside the limits (for
-    :func:`first_excess`)."""
+    """``y`` with the rows no limit applies to moved inside the limits.
+
+    For :func:`first_excess`.
+    """
     return np.where(limited_rows(mpc), y, np.clip(y, lim.y_min, lim.y_max))
 
 
@@ -53,8 +59,11 @@ def planned_moves(plan: np.ndarray, u_prev: np.ndarray, form: str) -> tuple[np.n
 
 
 def first_excess(value: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float) -> str:
-    """``""`` when ``lo <= value <= hi`` row-wise within ``tol * max(1, |bound|)``, else a
-    description of the worst excess (``"[j][c] = x > bound (by e)"``)."""
+    """``""`` when ``lo <= value <= hi`` row-wise, else the worst excess described.
+
+    The tolerance is ``tol * max(1, |bound|)``; the description reads
+    ``"[j][c] = x > bound (by e)"``.
+    """
     value = np.atleast_2d(value)
     lo_ex = np.where(np.isfinite(lo), lo - value - tol * np.maximum(1.0, np.abs(lo)), -np.inf)
     hi_ex = np.where(np.isfinite(hi), value - hi - tol * np.maximum(1.0, np.abs(hi)), -np.inf)
@@ -88,8 +97,10 @@ def _rows(T: np.ndarray, offset: np.ndarray, lo: np.ndarray, hi: np.ndarray):
 
 
 def _constraints(mpc: Any, history: np.ndarray, u_prev: np.ndarray, lim: ResolvedLimits):
-    """Every limit of the step as ``A v <= b`` plus box bounds on the plan ``v``, with the
-    soft output limits as hard rows."""
+    """Every limit of the step as ``A v <= b`` plus box bounds on the plan ``v``.
+
+    The soft output limits are taken as hard rows.
+    """
     pred = mpc.predictor
     N, Nu, nu = pred.N, pred.Nu, pred.nu
     nv = Nu * nu
@@ -122,8 +133,10 @@ def _constraints(mpc: Any, history: np.ndarray, u_prev: np.ndarray, lim: Resolve
 
 
 def _tracking(mpc: Any, history: np.ndarray, reference: np.ndarray):
-    """``J(v) = ||Qy (w - f - G v)||^2 + ||Qu v||^2`` of eq. (25) on the weighted rows, as
-    ``(L, r)`` with ``J(v) = ||L v - r||^2``."""
+    """The cost of eq. (25) as ``(L, r)`` with ``J(v) = ||L v - r||^2``.
+
+    ``J(v) = ||Qy (w - f - G v)||^2 + ||Qu v||^2`` on the weighted rows.
+    """
     P, pred = mpc.problem, mpc.predictor
     rows = P.rows
     w = np.asarray(reference, dtype=float)
@@ -138,7 +151,7 @@ def _tracking(mpc: Any, history: np.ndarray, reference: np.ndarray):
 def soft_limit_excuse(
     mpc: Any, info: Any, u_prev: np.ndarray, lim: ResolvedLimits
 ) -> tuple[bool, str]:
-    """Is a violation of the soft output limits by the step's plan justified?
+    """Whether a violation of the soft output limits by the step's plan is justified.
 
     ``(True, why)`` when no plan meets every limit (an LP), or when the best plan that does
     (a QP, SLSQP) costs more than the step's plan *with its penalty*: the exact penalty

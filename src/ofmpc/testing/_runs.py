@@ -18,8 +18,9 @@ _KEEP = object()
 
 
 def rebuild(mpc: MPC, *, solver: Any = _KEEP, limits: Any = _KEEP, **options: Any) -> MPC:
-    """A fresh controller (same class) with ``mpc``'s model, horizons, weights, form, limits
-    and options.
+    """A fresh controller (same class) with ``mpc``'s configuration.
+
+    The model, horizons, weights, form, limits and options are ``mpc``'s.
 
     ``solver`` is a backend name, a :class:`~ofmpc.solvers.Backend` (cloned: a backend is
     set up for one controller only) or a zero-argument factory of one; by default the
@@ -117,8 +118,11 @@ def run(mpc: MPC, plant: Any, steps: int, **signals: Any) -> tuple[Trajectory, l
 
 
 def replay(mpc: MPC, records: Sequence[StepRecord]) -> list[StepRecord]:
-    """Feed ``mpc`` the measurements and references of ``records``, with the recorded
-    controller's inputs as ``u_applied``, so every step sees exactly the same data."""
+    """Feed ``mpc`` the measurements and references of ``records``.
+
+    The recorded controller's inputs are passed as ``u_applied``, so every step sees
+    exactly the same data.
+    """
     mpc.reset(u=records[0].u_prev if records else None)
     out: list[StepRecord] = []
     for r in records:

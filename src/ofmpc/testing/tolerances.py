@@ -63,9 +63,11 @@ DEFAULT_TOLERANCE = Tolerance(plan=1e-8, cost=1e-10)
 
 
 def tolerance_for(name: str, table: Mapping[str, Tolerance] | None = None) -> Tolerance:
-    """The tolerance of the backend ``name``: its exact key, else (``qpsolvers:<x>``) the
-    ``qpsolvers`` entry, else the entry of the name's leading word, else
-    :data:`DEFAULT_TOLERANCE`."""
+    """The tolerance of the backend ``name``.
+
+    Its exact key, else (``qpsolvers:<x>``) the ``qpsolvers`` entry, else the entry of the
+    name's leading word, else :data:`DEFAULT_TOLERANCE`.
+    """
     merged = {**TOLERANCES, **(table or {})}
     key = name.strip().lower()
     candidates = [key, re.split(r"[^a-z0-9_]", key, maxsplit=1)[0]]
