@@ -312,8 +312,11 @@ class Problem:
         return np.ascontiguousarray(V), idx, sign, c
 
     def qp_data(self) -> QPData:
-        """The constant QP data for a backend's ``setup`` (writable copies: solvers such as
-        DAQP take buffers they may write, and this problem's own arrays are read-only)."""
+        """Give the constant QP data for a backend's ``setup``, as writable copies.
+
+        Solvers such as DAQP take buffers they may write, and this problem's constant
+        arrays are read-only.
+        """
         A = None
         if self.ns == 0:
             A = self.A_v.copy()
