@@ -5,8 +5,13 @@ Use from the command line (``ofmpc bench --help``) or from Python::
     from ofmpc import bench
     results = bench.run(bench.resolve(["paper-limits"]), backends=["daqp", "osqp"])
     print(bench.table(results))
+
+Your own controller and plant: ``bench.run([bench.problem(make_mpc, plant, reference)])``
+(see :func:`.problem.problem`) or ``ofmpc bench --problem my_problem.py``.
 """
 
+from .problem import load_problem, problem
+from .recommend import recommendation
 from .report import load_json, table, targets, write_csv, write_json
 from .runner import RunConfig, Variant, register_backend
 from .scenarios import GROUPS, SCENARIOS, Scenario, resolve
@@ -19,6 +24,9 @@ __all__ = [
     "Scenario",
     "Variant",
     "load_json",
+    "load_problem",
+    "problem",
+    "recommendation",
     "register_backend",
     "resolve",
     "run",

@@ -23,8 +23,12 @@ examples:
   ofmpc bench --backend osqp --settings eps_abs=1e-6,polishing=true --settings default
   ofmpc bench --scenario mimo4 --warm --cold    warm and cold start side by side
   ofmpc bench --peers benchmarks/peers          also qpmpc, python-control, CVXPY
+  ofmpc bench --problem my_problem.py --repeats 3   your controller on your plant
+  ofmpc bench --wide --targets                  + floors, percentiles, internal targets
   ofmpc bench report run.json --plot run.png
   ofmpc bench qp benchmarks/qp_set              every backend on a folder of QPs (npz)
+problem file: defines controller_factory (solver -> ofmpc.MPC), plant and reference;
+  optional: steps, input_disturbance, output_disturbance, name (see ofmpc.bench.problem).
 settings: KEY=VALUE[,KEY=VALUE...] is one variant (repeat --settings for several;
   'default' is the empty one); keys fast_path, warm_start, explicit_gain, limit_tol, kkt_tol,
   time_limit go to ofmpc.MPC, the others to the solver; 'osqp.eps_abs=1e-6' applies to
@@ -102,6 +106,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="backend (qr, daqp, osqp, proxsuite, clarabel, qpsolvers:<name>, all); "
         "repeatable; default: every installed one",
     )
+    p.add_argument(
+        "--problem",
+        metavar="FILE",
+        help="benchmark your own problem: a Python file defining controller_factory, "
+        "plant and reference (replaces --scenario)",
+    )
     p.add_argument("--steps", type=int, help="closed-loop steps (default: the scenario's, 2000)")
     p.add_argument("--repeats", type=int, help="repeats per row, interleaved (default: suite's)")
     p.add_argument("--warmup", type=int, default=200, help="warm-up steps before timing")
@@ -144,6 +154,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     prog = p.add_mutually_exclusive_group()
     prog.add_argument("--progress", action="store_true", default=None, help="progress bar")
     prog.add_argument("--no-progress", action="store_false", dest="progress")
+    _add_view(p)
     p.add_argument("--list", action="store_true", help="list scenarios and backends, then exit")
     p.set_defaults(func=main)
     sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
@@ -153,6 +164,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     rep.add_argument("--csv", metavar="FILE", help="write the rows (CSV)")
     rep.add_argument("--json", metavar="FILE", help="write the record again (e.g. slimmed)")
     rep.add_argument("--markdown", action="store_true", help="print Markdown tables instead")
+    _add_view(rep)
     rep.add_argument(
         "--no-samples", action="store_true", help="with --json: leave the per-step samples out"
     )
@@ -175,6 +187,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     qp.add_argument("--json", metavar="FILE", help="write every outcome (JSON)")
     qp.set_defaults(func=qp_main)
     return p  # type: ignore[no-any-return]
+
+
+def _add_view(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--wide", action="store_true",
+                   help="all columns: floors, percentiles (about 160 characters wide)")
+    p.add_argument("--targets", action="store_true",
+                   help="also check the internal performance targets of issues 4 and 11")
 
 
 def qp_main(args: argparse.Namespace) -> int:
@@ -234,7 +253,14 @@ def main(args: argparse.Namespace) -> int:
         if args.list:
             return _list()
         suite = SUITES[args.suite]
-        scenarios = resolve(args.scenario or suite["scenarios"], args.steps)
+        if args.problem is not None:
+            from .problem import load_problem
+
+            if args.scenario:
+                raise ConfigurationError("--problem replaces --scenario: give one of them")
+            scenarios: list[Any] = [load_problem(args.problem, args.steps)]
+        else:
+            scenarios = resolve(args.scenario or suite["scenarios"], args.steps)
         variants = []
         for settings in parse_settings(args.settings):
             for start in args.starts or [None]:
@@ -264,7 +290,7 @@ def main(args: argparse.Namespace) -> int:
     except ConfigurationError as exc:
         print(f"ofmpc bench: {exc}", file=sys.stderr)
         return 2
-    print(report.table(results))
+    print(report.table(results, wide=args.wide, show_targets=args.targets))
     _outputs(results, args.json, args.csv, args.plot)
     return 1 if has_errors(results) else 0
 
@@ -299,7 +325,10 @@ def report_main(args: argparse.Namespace) -> int:
     except (OSError, report.SchemaError) as exc:
         print(f"ofmpc bench report: {exc}", file=sys.stderr)
         return 2
-    print(report.markdown(results) if args.markdown else report.table(results))
+    if args.markdown:
+        print(report.markdown(results))
+    else:
+        print(report.table(results, wide=args.wide, show_targets=args.targets))
     _outputs(results, None, args.csv, args.plot)  # the figure needs the samples
     if args.json:
         if args.no_samples:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import json
+import textwrap
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -190,53 +191,81 @@ def _cells(row: dict[str, Any]) -> list[str]:
     ]
 
 
-def table(results: dict[str, Any]) -> str:
-    """The result table as fixed-width text."""
+#: The default table's columns (fits 100 characters); ``wide=True`` shows :data:`COLUMNS`.
+NARROW = {"scenario": 12, "backend": 14, "settings": 9, "setup ms": 8, "step": 6, "p99": 6,
+          "qp-step": 7, "fast%": 5, "nopt": 4, "viol": 6, "dev": 6, "IAE": 6}
+WIDTH = 100
+LEGEND_WIDE = (
+    "times: us per step, medians unless p95/p99/max; step = whole mpc.step; solve = solver "
+    "alone; qp-step = whole step on steps that called the QP solver; bare = that native "
+    "solver's own update+solve on the same QPs; x bare = qp-step / bare; qp p99, bare p99 = "
+    "their 99th percentiles, p99 x = their ratio; x gain = step / (K d gain floor); "
+)
+LEGEND = (
+    "times: us per step, medians unless p99; step = whole mpc.step; qp-step = whole step on "
+    "steps that called the QP solver; fast% = steps without a QP; nopt = steps not solved to "
+    "optimality (fallback/recovery); viol = max hard-limit violation of applied u/du; dev = "
+    "max |du0 - du0_ref| against a tight reference solution; IAE = sum over outputs of "
+    "integral |w - y| dt"
+)
+
+
+def table(results: dict[str, Any], wide: bool = False, show_targets: bool = False) -> str:
+    """The result table as text, ending with the recommendation.
+
+    The default fits 100 columns; ``wide`` adds the floors (bare solver, gain product)
+    and percentiles; ``show_targets`` adds the internal targets of issues 4 and 11.
+    """
+    from .recommend import criteria_line, recommendation
+
     cfg = results.get("config", {})
-    lines = [
+    keep = [i for i, (name, _) in enumerate(COLUMNS) if wide or name in NARROW]
+    columns = [COLUMNS[i] if wide else (COLUMNS[i][0], NARROW[COLUMNS[i][0]]) for i in keep]
+    fill = textwrap.TextWrapper(width=WIDTH, subsequent_indent="  ")
+    lines = fill.wrap(
         f"ofmpc bench: {cfg.get('steps_label', '?')} steps x {cfg.get('repeats')} repeat(s), "
-        f"warm-up {cfg.get('warmup')}, BLAS threads {cfg.get('threads')}",
-        "machine: " + summary_line(results.get("fingerprint", {})),
-        "times: us per step, medians unless p95/p99/max; step = whole mpc.step; solve = solver "
-        "alone;",
-        "  qp-step = whole step on steps that called the QP solver; bare = that native "
-        "solver's own update+solve on the same QPs;",
-        "  x bare = qp-step / bare; qp p99, bare p99 = their 99th percentiles, p99 x = their "
-        "ratio; x gain = step / (K d gain floor); fast% = steps without a "
-        "QP; nopt = steps not solved to optimality (fallback/recovery);",
-        "  viol = max hard-limit violation of applied u/du;"
-        " dev = max |du0 - du0_ref| against a tight reference solution; IAE = sum over "
-        "outputs of integral |w - y| dt",
-        "",
-    ]
-    header = " ".join(
-        f"{name:>{w}}" if i > 2 else f"{name:<{w}}" for i, (name, w) in enumerate(COLUMNS)
+        f"warm-up {cfg.get('warmup')}, BLAS threads {cfg.get('threads')}"
     )
-    lines += [header, "-" * len(header)]
+    lines += fill.wrap("machine: " + summary_line(results.get("fingerprint", {})))
+    lines += fill.wrap((LEGEND_WIDE if wide else "") + LEGEND)
+    header = " ".join(_fit(name, w, i > 2) for i, (name, w) in enumerate(columns))
+    lines += ["", header, "-" * len(header)]
     for row in results["rows"]:
         if row["status"] == "skipped":
-            lines.append(_key_cells(row) + f" skipped: {row['reason']}")
+            lines.append(_clip(_key_cells(row, columns) + f" skipped: {row['reason']}", wide))
             continue
         if row["status"] == "error" and not row.get("step_us"):
-            lines.append(_key_cells(row) + f" ERROR: {row['error']}")
+            lines.append(_clip(_key_cells(row, columns) + f" ERROR: {row['error']}", wide))
             continue
-        cells = _cells(row)
+        cells = [c for i, c in enumerate(_cells(row)) if i in keep]
         text = " ".join(
-            f"{c:>{w}}" if i > 2 else f"{c:<{w}}"
-            for i, (c, (_, w)) in enumerate(zip(cells, COLUMNS, strict=True))
+            _fit(c, w, i > 2) for i, (c, (_, w)) in enumerate(zip(cells, columns, strict=True))
         )
         if row["status"] == "error":
             text += f"  ERROR: {row['error']}"
-        lines.append(text)
-    lines += ["", *targets_text(results)]
+        lines.append(_clip(text, wide))
+    if show_targets:
+        lines += ["", *targets_text(results)]
+    lines += ["", criteria_line(), recommendation(results)]
     return "\n".join(lines)
 
 
-def _key_cells(row: dict[str, Any]) -> str:
+def _fit(text: str, width: int, right: bool) -> str:
+    """``text`` padded to ``width``; cut with ``~`` when longer (the JSON has it whole)."""
+    if len(text) > width:
+        text = text[: width - 1] + "~"
+    return f"{text:>{width}}" if right else f"{text:<{width}}"
+
+
+def _clip(line: str, wide: bool) -> str:
+    return line if wide or len(line) <= WIDTH else line[: WIDTH - 3] + "..."
+
+
+def _key_cells(row: dict[str, Any], columns: Any = COLUMNS) -> str:
     return " ".join(
-        f"{c:<{w}}"
+        _fit(c, w, False)
         for c, (_, w) in zip(
-            (row["scenario"], row["backend"], row["settings_label"]), COLUMNS[:3], strict=True
+            (row["scenario"], row["backend"], row["settings_label"]), columns[:3], strict=True
         )
     )
 
