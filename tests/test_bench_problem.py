@@ -52,44 +52,42 @@ def say(*rows):
 def test_fastest_passing_backend_beyond_the_noise():
     line = say(row("osqp", 20.0, (19.5, 20.5)), row("daqp", 10.0, (9.8, 10.3)),
                row("slow", 40.0, (40.0, 41.0)))
-    assert line == ("recommendation: daqp, 10 us/step, 100% faster than osqp; "
+    assert line == ("recommendation: daqp (10 us/step), 100% faster than osqp; "
                     "beyond the noise (repeats spread 5.1%)")
 
 
 def test_overlapping_repeats_are_within_the_noise():
     line = say(row("a", 10.0, (9.0, 11.5)), row("b", 10.5, (10.0, 11.0)))
-    assert "a, 10 us/step, 5.0% faster than b; within the noise" in line
+    assert "a (10 us/step), 5.0% faster than b; within the noise" in line
 
 
 def test_one_repeat_leaves_the_noise_unknown():
     line = say(row("a", 10.0), row("b", 12.0))
-    assert line.endswith("20% faster than b; noise unknown with 1 repeat: use --repeats 3")
+    assert line.endswith("20% faster than b; noise unknown, 1 repeat: try --repeats 3")
 
 
 def test_inaccurate_fallback_and_failed_rows_are_not_recommended():
     rows = [row("fast", 5.0, dev=1e-2), row("flaky", 6.0, nopt=2), row("broken", 1.0,
             status="error"), row("ok", 9.0), row("missing", 0, status="skipped")]
     rows[2]["error"] = "boom"
-    assert say(*rows) == "recommendation: ok, 9 us/step; the only backend that passed"
+    assert say(*rows) == "recommendation: ok (9 us/step); the only backend that passed"
     assert say(row("fast", 5.0, dev=1e-2)).startswith("recommendation: none")
 
 
 def test_a_backend_failing_one_scenario_is_out_everywhere():
     rows = [row("a", 5.0, scenario="x"), row("a", 5.0, scenario="y", dev=1.0),
             row("b", 8.0, scenario="x"), row("b", 8.0, scenario="y")]
-    assert say(*rows).startswith("recommendation: b, 8 us/step; the only")
+    assert say(*rows).startswith("recommendation: b (8 us/step); the only")
 
 
 def test_several_scenarios_compare_on_the_shared_ones():
-    rows = [row("qr", 3.0, scenario="free"),  # the only row there: no choice, not compared
+    rows = [row("qr", 1.0, scenario="free"),  # the only row there: no choice, not compared
             row("qr", 12.0, scenario="x"), row("daqp", 8.0, scenario="x"),
-            row("qr", 12.0, scenario="y"), row("daqp", 18.0, scenario="y")]
-    # geometric means over x and y: qr 12, daqp 12 -> tie broken by order, margin 0
-    assert say(*rows).startswith("recommendation: ")
+            row("qr", 12.0, scenario="y"), row("daqp", 12.5, scenario="y")]
     ranked = recommend.candidates({"rows": rows})
-    assert [c.label for c in ranked] == ["qr", "daqp"] or [c.label for c in ranked] == [
-        "daqp", "qr"]
-    assert ranked[0].median_us == pytest.approx(12.0)
+    assert [c.label for c in ranked] == ["daqp", "qr"]
+    assert [c.median_us for c in ranked] == pytest.approx([10.0, 12.0])  # geometric means
+    assert say(*rows).startswith("recommendation: daqp (10 us/step), 20% faster than qr;")
 
 
 # -- the user's problem from Python and from a file ----------------------------------------
@@ -155,3 +153,12 @@ def test_problem_from_python_and_short_reference():
     assert r["status"] == "ok" and r["steps"] == 30
     with pytest.raises(ConfigurationError, match="reference: has 10 samples, the run needs 30"):
         bench.problem(ns["controller_factory"], ns["plant"], [1.0] * 10, steps=30)
+
+
+def test_quick_suite_report_fits_100_columns_and_recommends(capsys):
+    assert main(["bench", "--suite", "quick", *TINY, "--no-reference"]) == 0
+    lines = capsys.readouterr().out.rstrip().splitlines()
+    assert max(len(line) for line in lines) <= 100, max(lines, key=len)
+    assert not any("target" in line.lower() or "issue" in line.lower() for line in lines)
+    assert lines[-1].startswith("recommendation: ")
+    assert "1 repeat: try --repeats 3" in lines[-1] or "the only backend" in lines[-1]

@@ -103,14 +103,14 @@ def recommendation(results: dict[str, Any], **limits: float) -> str:
     if not ranked:
         return "recommendation: none; no backend passed (see the nopt, viol and dev columns)"
     best = ranked[0]
-    head = f"recommendation: {best.label}, {best.median_us:.3g} us/step"
+    head = f"recommendation: {best.label} ({best.median_us:.3g} us/step)"
     if len(ranked) == 1:
         return head + "; the only backend that passed"
     nxt = ranked[1]
     margin = nxt.median_us / best.median_us - 1.0
     head += f", {_pct(margin)} faster than {nxt.label}"
     if min(best.repeats, nxt.repeats) < 2:
-        return head + "; noise unknown with 1 repeat: use --repeats 3"
+        return head + "; noise unknown, 1 repeat: try --repeats 3"
     spread = max(best.high_us / best.low_us, nxt.high_us / nxt.low_us) - 1.0
     verdict = "beyond" if best.high_us < nxt.low_us else "within"
     return head + f"; {verdict} the noise (repeats spread {_pct(spread)})"
