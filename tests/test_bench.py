@@ -47,7 +47,7 @@ def test_cli_end_to_end_paper(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "paper" in text and "targets (issue 4)" not in text  # only with --targets
-    assert text.rstrip().splitlines()[-3].startswith("recommendation: qr (")  # then the files
+    assert text.rstrip().splitlines()[-3].startswith("recommended: qr, ")  # then the files
     (row,) = data["rows"]
     assert row["key"] == "paper|qr|default" and row["status"] == "ok"
     assert row["steps"] == 40 and row["repeats"] == 1
@@ -85,7 +85,7 @@ def test_report_rerenders_saved_run(tmp_path, capsys):
     assert rc == 0
     again = capsys.readouterr().out
     # the same table, re-rendered from the file (the trailing file notes differ)
-    assert again.split("\nrecommendation")[0] == first.split("\nrecommendation")[0]
+    assert again.split("\nrecommended")[0] == first.split("\nrecommended")[0]
     assert "explicit_gain=true" in again
     assert (tmp_path / "x.csv").exists()
 

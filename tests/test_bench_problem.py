@@ -52,32 +52,38 @@ def say(*rows):
 def test_fastest_passing_backend_beyond_the_noise():
     line = say(row("osqp", 20.0, (19.5, 20.5)), row("daqp", 10.0, (9.8, 10.3)),
                row("slow", 40.0, (40.0, 41.0)))
-    assert line == ("recommendation: daqp (10 us/step), 100% faster than osqp; "
-                    "beyond the noise (repeats spread 5.1%)")
+    assert line == ("recommended: daqp, 10 us/step, 100% ahead of osqp: "
+                    "beyond the noise (spread 5.1%)")
 
 
 def test_overlapping_repeats_are_within_the_noise():
     line = say(row("a", 10.0, (9.0, 11.5)), row("b", 10.5, (10.0, 11.0)))
-    assert "a (10 us/step), 5.0% faster than b; within the noise" in line
+    assert "a, 10 us/step, 5.0% ahead of b: within the noise" in line
+
+
+def test_long_names_drop_the_spread_to_stay_on_100_columns():
+    line = say(row("qpsolvers:daqp", 1234.0, (1230.0, 1240.0)),
+               row("qpsolvers:osqp", 2468.0, (2460.0, 2470.0)))
+    assert len(line) <= 100 and line.endswith(": beyond the noise")
 
 
 def test_one_repeat_leaves_the_noise_unknown():
     line = say(row("a", 10.0), row("b", 12.0))
-    assert line.endswith("20% faster than b; noise unknown, 1 repeat: try --repeats 3")
+    assert line.endswith("20% ahead of b: noise unknown, try --repeats 3")
 
 
 def test_inaccurate_fallback_and_failed_rows_are_not_recommended():
     rows = [row("fast", 5.0, dev=1e-2), row("flaky", 6.0, nopt=2), row("broken", 1.0,
             status="error"), row("ok", 9.0), row("missing", 0, status="skipped")]
     rows[2]["error"] = "boom"
-    assert say(*rows) == "recommendation: ok (9 us/step); the only backend that passed"
-    assert say(row("fast", 5.0, dev=1e-2)).startswith("recommendation: none")
+    assert say(*rows) == "recommended: ok, 9 us/step; the only backend that passed"
+    assert say(row("fast", 5.0, dev=1e-2)).startswith("recommended: none")
 
 
 def test_a_backend_failing_one_scenario_is_out_everywhere():
     rows = [row("a", 5.0, scenario="x"), row("a", 5.0, scenario="y", dev=1.0),
             row("b", 8.0, scenario="x"), row("b", 8.0, scenario="y")]
-    assert say(*rows).startswith("recommendation: b (8 us/step); the only")
+    assert say(*rows).startswith("recommended: b, 8 us/step; the only")
 
 
 def test_several_scenarios_compare_on_the_shared_ones():
@@ -87,7 +93,7 @@ def test_several_scenarios_compare_on_the_shared_ones():
     ranked = recommend.candidates({"rows": rows})
     assert [c.label for c in ranked] == ["daqp", "qr"]
     assert [c.median_us for c in ranked] == pytest.approx([10.0, 12.0])  # geometric means
-    assert say(*rows).startswith("recommendation: daqp (10 us/step), 20% faster than qr;")
+    assert say(*rows).startswith("recommended: daqp, 10 us/step, 20% ahead of qr:")
 
 
 # -- the user's problem from Python and from a file ----------------------------------------
@@ -105,10 +111,10 @@ def test_problem_file_end_to_end(tmp_path, capsys):
     assert max(len(line) for line in lines) <= 100, max(lines, key=len)
     assert "target" not in text.lower() and "issue" not in text.lower()
     assert lines[-1] == f"record: {out}"  # the table ends with the recommendation
-    assert lines[-3].startswith("passes: dev <=")
-    assert lines[-2].startswith("recommendation: ")
+    assert lines[-3].startswith("pass: dev <=")
+    assert lines[-2].startswith("recommended: ")
     if len([r for r in data["rows"] if r["status"] == "ok"]) == 2:
-        assert "the noise (repeats spread" in lines[-2]
+        assert "the noise (spread" in lines[-2]
 
 
 def test_targets_only_on_request(tmp_path, capsys):
@@ -160,5 +166,5 @@ def test_quick_suite_report_fits_100_columns_and_recommends(capsys):
     lines = capsys.readouterr().out.rstrip().splitlines()
     assert max(len(line) for line in lines) <= 100, max(lines, key=len)
     assert not any("target" in line.lower() or "issue" in line.lower() for line in lines)
-    assert lines[-1].startswith("recommendation: ")
-    assert "1 repeat: try --repeats 3" in lines[-1] or "the only backend" in lines[-1]
+    assert lines[-1].startswith("recommended: ")
+    assert "noise unknown, try --repeats 3" in lines[-1] or "the only backend" in lines[-1]

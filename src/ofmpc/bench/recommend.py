@@ -17,6 +17,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from .report import backend_label
+
 MAX_DEV = 1e-4
 MAX_VIOLATION = 1e-6
 MAX_FALLBACK = 0.01
@@ -53,7 +55,7 @@ def passes(
 
 
 def _label(row: dict[str, Any]) -> str:
-    label = str(row["backend"])
+    label = backend_label(row)  # as in the table: qr+daqp for QR with DAQP on its QP steps
     return label if row["settings_label"] == "default" else f"{label} [{row['settings_label']}]"
 
 
@@ -97,23 +99,26 @@ def _candidate(label: str, rows: list[dict[str, Any]]) -> Candidate:
     )
 
 
-def recommendation(results: dict[str, Any], **limits: float) -> str:
-    """One line: the fastest passing backend, its margin over the next, and the noise."""
+def recommendation(results: dict[str, Any], width: int = 100, **limits: float) -> str:
+    """One line: the fastest passing backend, its margin over the next, and the noise.
+
+    The spread of the repeats is left out if the line would be longer than ``width``.
+    """
     ranked = candidates(results, **limits)
     if not ranked:
-        return "recommendation: none; no backend passed (see the nopt, viol and dev columns)"
+        return "recommended: none; no backend passed (see the nopt, viol and dev columns)"
     best = ranked[0]
-    head = f"recommendation: {best.label} ({best.median_us:.3g} us/step)"
+    head = f"recommended: {best.label}, {best.median_us:.3g} us/step"
     if len(ranked) == 1:
         return head + "; the only backend that passed"
     nxt = ranked[1]
-    margin = nxt.median_us / best.median_us - 1.0
-    head += f", {_pct(margin)} faster than {nxt.label}"
+    head += f", {_pct(nxt.median_us / best.median_us - 1.0)} ahead of {nxt.label}"
     if min(best.repeats, nxt.repeats) < 2:
-        return head + "; noise unknown, 1 repeat: try --repeats 3"
+        return head + ": noise unknown, try --repeats 3"
     spread = max(best.high_us / best.low_us, nxt.high_us / nxt.low_us) - 1.0
-    verdict = "beyond" if best.high_us < nxt.low_us else "within"
-    return head + f"; {verdict} the noise (repeats spread {_pct(spread)})"
+    head += ": beyond the noise" if best.high_us < nxt.low_us else ": within the noise"
+    line = head + f" (spread {_pct(spread)})"
+    return line if len(line) <= width else head
 
 
 def _pct(x: float) -> str:
@@ -127,6 +132,6 @@ def criteria_line(
 ) -> str:
     """What *passes* means, for the line above the recommendation."""
     return (
-        f"passes: dev <= {max_dev:g}, viol <= {max_violation:g}, nopt <= "
-        f"{100 * max_fallback:g}% of steps; fastest by median step"
+        f"pass: dev <= {max_dev:.0e}, viol <= {max_violation:.0e}, nopt <= "
+        f"{100 * max_fallback:g}% of steps; rank: median step; noise: spread of repeats"
     )
