@@ -154,7 +154,7 @@ def test_problem_from_python_and_short_reference():
     exec(PROBLEM, ns)  # noqa: S102 - the test's own problem text
     sc = bench.problem(ns["controller_factory"], ns["plant"], 1.0, steps=30, name="mine")
     assert (sc.N, sc.Nu, sc.constrained, sc.name) == (8, 3, True, "mine")
-    results = bench.run([sc], backends=["qr"], cfg=bench.RunConfig(steps=30, warmup=5))
+    results = bench.run(sc, backends=["qr"], cfg=bench.RunConfig(steps=30, warmup=5))
     (r,) = results["rows"]
     assert r["status"] == "ok" and r["steps"] == 30
     with pytest.raises(ConfigurationError, match="reference: has 10 samples, the run needs 30"):
@@ -168,3 +168,21 @@ def test_quick_suite_report_fits_100_columns_and_recommends(capsys):
     assert not any("target" in line.lower() or "issue" in line.lower() for line in lines)
     assert lines[-1].startswith("recommended: ")
     assert "noise unknown, try --repeats 3" in lines[-1] or "the only backend" in lines[-1]
+
+
+def test_peers_are_refused_with_a_problem(tmp_path, capsys):
+    path = write(tmp_path, PROBLEM)
+    assert main(["bench", "--problem", str(path), *TINY, "--peers", str(tmp_path)]) == 2
+    assert "leave --peers out with --problem" in capsys.readouterr().err
+    assert main(["bench", "--problem", str(path), "--scenario", "paper", *TINY]) == 2
+    assert "--problem replaces --scenario" in capsys.readouterr().err
+
+
+def test_settings_reach_the_factory_as_keywords(tmp_path):
+    path = write(tmp_path, PROBLEM)
+    out = tmp_path / "run.json"
+    rc = main(["bench", "--problem", str(path), *TINY, "--backend", "qr", "--settings",
+               "fast_path=false", "--json", str(out)])
+    (r,) = report.load_json(out)["rows"]
+    assert rc == 0 and r["status"] == "ok" and r["settings_label"] == "fast_path=false"
+    assert r["paths"].get("fast", 0.0) == 0.0  # the option did reach the controller

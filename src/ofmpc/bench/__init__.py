@@ -6,7 +6,7 @@ Use from the command line (``ofmpc bench --help``) or from Python::
     results = bench.run(bench.resolve(["paper-limits"]), backends=["daqp", "osqp"])
     print(bench.table(results))
 
-Your own controller and plant: ``bench.run([bench.problem(make_mpc, plant, reference)])``
+Your own controller and plant: ``bench.run(bench.problem(make_mpc, plant, reference))``
 (see :func:`.problem.problem`) or ``ofmpc bench --problem my_problem.py``.
 """
 

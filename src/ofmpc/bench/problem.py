@@ -3,7 +3,7 @@
 From Python::
 
     from ofmpc import bench
-    results = bench.run([bench.problem(make_mpc, plant, reference=1.0, steps=200)])
+    results = bench.run(bench.problem(make_mpc, plant, reference=1.0, steps=200))
     print(bench.table(results))
 
 From the command line, ``ofmpc bench --problem my_problem.py`` imports the file and

@@ -45,7 +45,7 @@ def check_threads(threads: int) -> int:
 
 
 def run(
-    scenarios: Sequence[Scenario] | None = None,
+    scenarios: Sequence[Scenario] | Scenario | None = None,
     backends: list[str] | None = None,
     variants: list[dict[str, Any]] | None = None,
     cfg: runner.RunConfig | None = None,
@@ -54,8 +54,14 @@ def run(
     peers: str | Path | None = None,
     command: str = "",
 ) -> dict[str, Any]:
-    """Run the benchmark and return its JSON-ready record (see :mod:`.report`)."""
+    """Run the benchmark and return its JSON-ready record (see :mod:`.report`).
+
+    ``scenarios``: one :class:`Scenario` (such as :func:`.problem.problem`'s) or several;
+    default: the ``core`` group.
+    """
     cfg = cfg or runner.RunConfig()
+    if isinstance(scenarios, Scenario):
+        scenarios = [scenarios]
     scenarios = list(scenarios) if scenarios is not None else resolve(None)
     variants = variants or [{}]
     threads = check_threads(threads)
@@ -63,6 +69,13 @@ def run(
     peer_jobs = []
     if peers is not None:
         from .peers import load_peers, peer_rows
+        from .problem import ProblemScenario
+
+        if any(isinstance(s, ProblemScenario) for s in scenarios):
+            raise ConfigurationError(
+                "peers: they restate the built-in scenarios' problems, not your own "
+                "controller's; leave --peers out with --problem"
+            )
 
         peer_jobs = peer_rows(load_peers(peers), scenarios)
     bar = Progress(
