@@ -1,4 +1,6 @@
-"""``ofmpc bench``: run the benchmark; ``ofmpc bench report FILE``: re-render a saved run;
+"""The ``ofmpc bench`` command line: run, report, and the QP-set check.
+
+``ofmpc bench``: run the benchmark; ``ofmpc bench report FILE``: re-render a saved run;
 ``ofmpc bench qp DIR``: time and judge every backend on a folder of QPs (:mod:`.qp`).
 
 Exit status: 0 when every row ran or was skipped (solver not installed), 1 when a row
@@ -37,6 +39,12 @@ settings: KEY=VALUE[,KEY=VALUE...] is one variant (repeat --settings for several
 
 
 def parse_value(text: str) -> Any:
+    """The Python value of one ``--settings`` value.
+
+    ``true``/``yes``/``on`` and ``false``/``no``/``off`` become booleans, ``none``/``null``
+    becomes None (all case-insensitive), then an int or a float is tried; anything else is
+    kept as the stripped text.
+    """
     low = text.strip().lower()
     if low in ("true", "yes", "on"):
         return True
@@ -197,6 +205,21 @@ def _add_view(p: argparse.ArgumentParser) -> None:
 
 
 def qp_main(args: argparse.Namespace) -> int:
+    """Run ``ofmpc bench qp DIR``: every backend on a folder of QPs (:func:`.qp.run_qp_set`).
+
+    Prints the table of outcomes and, with ``--json``, writes every outcome to that file.
+
+    Parameters
+    ----------
+    args
+        The parsed ``bench qp`` arguments.
+
+    Returns
+    -------
+    int
+        The exit status: 0, 1 when an answer was judged wrong (reported optimal, refuted
+        by its residuals), 2 for a usage error (:class:`ConfigurationError`).
+    """
     import dataclasses
     import json
 
@@ -244,6 +267,24 @@ def _backends(items: list[str] | None) -> list[str] | None:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run ``ofmpc bench``: the benchmark over scenarios x backends x settings variants.
+
+    Resolves the scenarios (or the ``--problem`` file), builds one variant per
+    ``--settings`` item and ``--warm``/``--cold`` start, runs the suite
+    (:func:`.suite.run`), prints the table and writes the ``--json``, ``--csv`` and
+    ``--plot`` outputs asked for.  With ``--list``, lists scenarios and backends instead.
+
+    Parameters
+    ----------
+    args
+        The parsed ``bench`` arguments.
+
+    Returns
+    -------
+    int
+        The exit status: 0 when every row ran or was skipped, 1 when a row failed, 2 for
+        a usage error (:class:`ConfigurationError`).
+    """
     from . import report
     from .runner import RunConfig
     from .scenarios import resolve
@@ -318,6 +359,22 @@ def _outputs(
 
 
 def report_main(args: argparse.Namespace) -> int:
+    """Run ``ofmpc bench report FILE``: re-render a saved JSON record.
+
+    Prints the text table (or Markdown with ``--markdown``) and writes the ``--csv``,
+    ``--plot`` and ``--json`` outputs asked for; with ``--no-samples`` the rewritten
+    record leaves the per-step samples out.
+
+    Parameters
+    ----------
+    args
+        The parsed ``bench report`` arguments.
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 2 when the file cannot be read or is not a record.
+    """
     from . import report
 
     try:

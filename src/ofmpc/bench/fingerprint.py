@@ -47,6 +47,10 @@ def cpu_model() -> str:
 
 
 def usable_cores() -> int:
+    """The number of CPU cores this process may run on.
+
+    Its CPU affinity set on Linux; elsewhere ``os.cpu_count()`` (1 when unknown).
+    """
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
@@ -54,6 +58,11 @@ def usable_cores() -> int:
 
 
 def versions() -> dict[str, str | None]:
+    """The installed version of each package of :data:`PACKAGES` (None when missing).
+
+    ofmpc run from a source tree without installed metadata is recorded as
+    ``"<__version__> (source)"``.
+    """
     out: dict[str, str | None] = {}
     for name in PACKAGES:
         try:
@@ -107,6 +116,10 @@ def blas_info() -> dict[str, Any]:
 
 
 def git_commit() -> str | None:
+    """The short git commit of the tree this module is in; None outside a git checkout.
+
+    None too when git is missing or does not answer within 5 seconds.
+    """
     here = Path(__file__).resolve().parent
     try:
         out = subprocess.run(

@@ -77,10 +77,16 @@ class BareSolver(ABC):
 
     @staticmethod
     def translate(options: dict[str, Any]) -> dict[str, Any]:
+        """The solver's settings for the ofmpc backend's ``options``.
+
+        The base class passes them through unchanged; subclasses translate them as their
+        backend does.
+        """
         return options
 
     @abstractmethod
-    def setup(self, qp: QPData) -> None: ...
+    def setup(self, qp: QPData) -> None:
+        """Set the solver up once on the controller's QP data ``qp``."""
 
     @abstractmethod
     def step(self, g, l, u, lb, ub) -> tuple[np.ndarray, bool, int]:
@@ -88,10 +94,16 @@ class BareSolver(ABC):
 
 
 class BareDAQP(BareSolver):
+    """DAQP's ``Model``: ``update(f=, bupper=, blower=)`` then ``solve``."""
+
     name = package = backend = "daqp"
 
     @staticmethod
     def translate(options: dict[str, Any]) -> dict[str, Any]:
+        """DAQP's settings: the tolerances, ``max_iter`` as ``iter_limit``, ``time_limit``.
+
+        Other options are dropped; no time limit is DAQP's ``time_limit = 0``.
+        """
         out: dict[str, Any] = {k: options[k] for k in ("primal_tol", "dual_tol") if k in options}
         if "max_iter" in options:
             out["iter_limit"] = int(options["max_iter"])
@@ -100,6 +112,13 @@ class BareDAQP(BareSolver):
         return out
 
     def setup(self, qp: QPData) -> None:
+        """Set up a ``daqp.Model`` with the bounds first, then the rows ``C``.
+
+        Raises
+        ------
+        RuntimeError
+            DAQP's set-up returned a negative exit flag.
+        """
         import daqp
 
         self.n = qp.n
@@ -112,6 +131,7 @@ class BareDAQP(BareSolver):
         self.model.settings = dict(self.settings)
 
     def step(self, g, l, u, lb, ub):
+        """Update the step's vectors, solve; return ``(x, ok, iterations)``."""
         n, bu, bl = self.n, self.bu, self.bl
         bu[:n] = ub
         bu[n:] = u
@@ -137,6 +157,10 @@ class BareOSQP(BareSolver):
 
     @staticmethod
     def translate(options: dict[str, Any]) -> dict[str, Any]:
+        """OSQP's settings: ``options`` as given, quiet unless set.
+
+        No time limit becomes ``time_limit = 1e10``.
+        """
         out = {k: v for k, v in options.items() if k != "time_limit"}
         limit = options.get("time_limit")
         out["time_limit"] = 1e10 if limit is None else float(limit)
@@ -144,6 +168,7 @@ class BareOSQP(BareSolver):
         return out
 
     def setup(self, qp: QPData) -> None:
+        """Set up OSQP on the upper triangle of ``H`` and the rows ``[C; I]``."""
         import osqp
         import scipy.sparse as sp
 
@@ -156,6 +181,7 @@ class BareOSQP(BareSolver):
         self._solved = osqp.SolverStatus.OSQP_SOLVED
 
     def step(self, g, l, u, lb, ub):
+        """Update the step's vectors, solve; return ``(x, ok, iterations)``."""
         m = l.shape[0]
         lo, hi = self.lo, self.hi
         lo[:m] = l
@@ -173,6 +199,11 @@ class BareProxSuite(BareSolver):
     name = package = backend = "proxsuite"
 
     def setup(self, qp: QPData) -> None:
+        """Set up a dense ProxQP with box constraints and solve once.
+
+        ``compute_preconditioner`` (default True) is passed to ``init``, the other
+        settings are set on the solver's settings.
+        """
         from proxsuite import proxqp
 
         self.qp = proxqp.dense.QP(qp.n, 0, qp.m, True)
@@ -196,6 +227,7 @@ class BareProxSuite(BareSolver):
         self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
 
     def step(self, g, l, u, lb, ub):
+        """Update the step's vectors, solve; return ``(x, ok, iterations)``."""
         self.qp.update(g=g, l=l, u=u, l_box=lb, u_box=ub)
         self.qp.solve()
         res = self.qp.results
@@ -209,6 +241,11 @@ class BareClarabel(BareSolver):
 
     @staticmethod
     def translate(options: dict[str, Any]) -> dict[str, Any]:
+        """Clarabel's settings: ``options`` as given, quiet unless set, presolve off.
+
+        No time limit becomes ``time_limit = inf``; presolve is off because Clarabel
+        refuses data updates with it.
+        """
         out = {k: v for k, v in options.items() if k != "time_limit"}
         limit = options.get("time_limit")
         out["time_limit"] = float("inf") if limit is None else float(limit)
@@ -217,6 +254,7 @@ class BareClarabel(BareSolver):
         return out
 
     def setup(self, qp: QPData) -> None:
+        """Set up Clarabel with one nonnegative-cone row per finite bound of ``[C; I]``."""
         import clarabel
         import scipy.sparse as sp
 
@@ -244,6 +282,7 @@ class BareClarabel(BareSolver):
         self._lo = np.empty_like(lo)
 
     def step(self, g, l, u, lb, ub):
+        """Update the step's vectors, solve; return ``(x, ok, iterations)``."""
         m = self.m
         hi, lo = self._hi, self._lo
         hi[:m] = u

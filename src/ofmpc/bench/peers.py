@@ -73,9 +73,14 @@ class PeerJob:
 
     @property
     def key(self) -> str:
+        """The row's key, ``scenario|peer:<name>|via=<label>``."""
         return self.row.key
 
     def run_once(self, cfg: RunConfig) -> None:
+        """One timed run of the peer; an exception makes the row an error row.
+
+        Does nothing when the row is already skipped or failed.
+        """
         row = self.row
         if row.status != "ok":
             return
@@ -85,12 +90,30 @@ class PeerJob:
             _fail(row, exc)
 
     def finish(self, cfg: RunConfig) -> dict[str, Any]:
+        """The row as plain data (JSON-ready), as :func:`.summarize.finish` gives it."""
         from .summarize import finish
 
         return finish(self.row, cfg)
 
 
 def peer_rows(peers: list[Any], scenarios: list[Scenario]) -> list[PeerJob]:
+    """One job per peer on each constrained ``core`` scenario.
+
+    A job whose peer lacks a required package, or cannot state the scenario's problem
+    (``peer.supports``), starts as a skipped row with the reason.
+
+    Parameters
+    ----------
+    peers
+        The peer objects (:func:`load_peers`).
+    scenarios
+        The run's scenarios; the others are left out.
+
+    Returns
+    -------
+    list of PeerJob
+        The jobs, scenario by scenario.
+    """
     jobs = []
     for sc in scenarios:
         if not sc.constrained or sc.group != "core":  # the peer targets: limits, core cases

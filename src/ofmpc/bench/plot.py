@@ -30,6 +30,27 @@ def _label(row: dict[str, Any]) -> str:
 
 
 def plot_results(results: dict[str, Any], path: str | Path) -> Path:
+    """Draw the benchmark figure of a record and save it as ``path`` (PNG).
+
+    Parameters
+    ----------
+    results
+        A benchmark record (:mod:`.report`); the distributions need its samples.
+    path
+        The file to write.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ValueError
+        The record has no successful row.
+    ImportError
+        matplotlib is not installed.
+    """
     plt = _pyplot()
     rows = _rows(results)
     scenarios = [

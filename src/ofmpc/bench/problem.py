@@ -125,8 +125,11 @@ def problem(
 
 
 def _signal(value: Any, name: str, size: int) -> Callable[[int], np.ndarray]:
-    """A callable ``steps -> array``; a number is held (on all ``size`` channels), an
-    array must cover the run."""
+    """A callable ``steps -> array`` for the signal ``name``.
+
+    A callable is kept as it is; a number is held (on all ``size`` channels); an array
+    must cover the run.
+    """
     if callable(value):
         return value  # type: ignore[no-any-return]
     arr = np.asarray(value, dtype=float)

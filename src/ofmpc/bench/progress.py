@@ -22,6 +22,10 @@ class Progress:
         self._last_len = 0
 
     def update(self, label: str = "", advance: int = 0) -> None:
+        """Count ``advance`` more runs done and redraw the bar with ``label`` after it.
+
+        The count stops at the total; nothing is drawn when the bar is disabled.
+        """
         self.done = min(self.done + advance, self.total)
         if not self.enabled:
             return
@@ -37,6 +41,7 @@ class Progress:
         self._last_len = len(text)
 
     def close(self) -> None:
+        """Draw the bar a last time, labelled ``done``, and end its line."""
         if self.enabled:
             self.update("done")
             self.stream.write("\n")

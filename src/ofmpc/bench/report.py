@@ -39,12 +39,22 @@ class SchemaError(ValueError):
 
 
 def write_json(results: dict[str, Any], path: str | Path) -> None:
+    """Write the record ``results`` to ``path`` as JSON (NaN kept as ``NaN``)."""
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(results, fh, indent=1, allow_nan=True)
         fh.write("\n")
 
 
 def load_json(path: str | Path) -> dict[str, Any]:
+    """Read a record written by :func:`write_json` and check its layout (:func:`validate`).
+
+    Raises
+    ------
+    SchemaError
+        The file is not JSON, or not an ``ofmpc bench`` record.
+    OSError
+        The file cannot be read.
+    """
     with open(path, encoding="utf-8") as fh:
         try:
             data = json.load(fh)
@@ -367,6 +377,7 @@ def _peer_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def targets_text(results: dict[str, Any]) -> list[str]:
+    """The lines of the targets check (:func:`targets`): met or not, value and row."""
     items = targets(results)
     if not items:
         return ["targets: none measurable in this run"]

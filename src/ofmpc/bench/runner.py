@@ -56,10 +56,12 @@ class Variant:
 
     @classmethod
     def of(cls, backend: str, settings: dict[str, Any] | None = None) -> Variant:
+        """The variant of ``backend`` with ``settings`` (sorted by key, so order is moot)."""
         return cls(backend, tuple(sorted((settings or {}).items())))
 
     @property
     def label(self) -> str:
+        """The settings as ``k=v,k=v`` (booleans lower-case), or ``default`` when none."""
         if not self.settings:
             return "default"
         return ",".join(f"{k}={_fmt_value(v)}" for k, v in self.settings)
@@ -77,6 +79,24 @@ def _fmt_value(v: Any) -> str:
 
 @dataclass
 class RunConfig:
+    """How every row of a run is run.
+
+    Attributes
+    ----------
+    steps
+        Closed-loop steps per run; None: each scenario's own.
+    repeats
+        Timed runs per row.
+    warmup
+        Untimed steps before each timed run.
+    samples
+        Whether the record keeps the per-step samples.
+    reference
+        Whether each step's first move is checked against a tight reference solution.
+    floors
+        Whether the gain floor and the bare solver floor are timed.
+    """
+
     steps: int | None = None  # None: each scenario's own
     repeats: int = 1
     warmup: int = 200
@@ -86,8 +106,11 @@ class RunConfig:
 
 
 def default_backends(scenario: Scenario) -> list[str]:
-    """Rows run when no ``--backend`` is given: everything installed for constrained cases;
-    ``qr`` alone for unconstrained ones (there every backend takes the same QR path)."""
+    """Rows run when no ``--backend`` is given.
+
+    Everything installed for constrained cases (and the default qpsolvers baselines);
+    ``qr`` alone for unconstrained ones (there every backend takes the same QR path).
+    """
     if not scenario.constrained:
         return ["qr"]
     installed = available_backends(include_qpsolvers=False)
@@ -96,6 +119,11 @@ def default_backends(scenario: Scenario) -> list[str]:
 
 
 def make_controller(scenario: Scenario, variant: Variant) -> MPC:
+    """A fresh controller of ``scenario`` with the backend and settings of ``variant``.
+
+    The variant's MPC options go to :class:`~ofmpc.MPC`; its solver options to the factory
+    of a :data:`CUSTOM_BACKENDS` backend, else to the named backend (``solver_options``).
+    """
     mpc_opts, solver_opts = variant.split()
     name = variant.backend
     custom = CUSTOM_BACKENDS.get(name.lower())
@@ -183,6 +211,7 @@ class RowResult:
 
     @property
     def key(self) -> str:
+        """The row's key, ``scenario|backend|settings label``."""
         return f"{self.scenario.name}|{self.variant.backend}|{self.variant.label}"
 
 
@@ -245,8 +274,13 @@ def _timed_run(row: RowResult, mpc: MPC, sc: Scenario, steps: int, cfg: RunConfi
 
 
 def limits_metrics(row: RowResult, lim: Any, u: np.ndarray, y: np.ndarray) -> None:
-    """Largest hard-limit violation of the *applied* moves (``u`` and its increments from
-    rest at zero); largest soft output-limit excess.  ``lim``: ResolvedLimits or None."""
+    """Record in ``row`` the largest limit violations of the applied moves and outputs.
+
+    ``row.violation``: the largest hard-limit violation of the *applied* moves (``u`` and
+    its increments from rest at zero); ``row.y_excess``: the largest soft output-limit
+    excess.  Both keep the largest over the repeats.  ``lim``: ResolvedLimits or None
+    (nothing to record).
+    """
     if lim is None:
         return
     du = np.diff(np.vstack([np.zeros((1, u.shape[1])), u]), axis=0)
@@ -277,9 +311,11 @@ def reference_solver_for(P: Any) -> str | None:
 
 
 def reference_move(P: Any, pred: Any, ref: str | None, h: np.ndarray, w: np.ndarray):
-    """The first move ``du_k`` of the tight reference solution at history ``h``, reference
-    ``w`` (None when there is no reference solver or it failed).  Overwrites the
-    problem's per-step vectors (``P.g``, ``P.l``, ``P.u``)."""
+    """The first move ``du_k`` of the tight reference solution.
+
+    At history ``h`` and reference ``w``; None when there is no reference solver or it
+    failed.  Overwrites the problem's per-step vectors (``P.g``, ``P.l``, ``P.u``).
+    """
     f = pred.M @ h
     b = P.rhs(f, w).copy()
     if ref == "lstsq":

@@ -66,14 +66,17 @@ class Scenario:
 
     @property
     def constrained(self) -> bool:
+        """True when the scenario has limits."""
         return self.limits is not None
 
     @property
     def ny(self) -> int:
+        """The number of outputs of the model."""
         return self.model.ny
 
     @property
     def nu(self) -> int:
+        """The number of inputs of the model."""
         return self.model.nu
 
     def controller(self, solver: Any = "qr", **kwargs: Any) -> MPC:
@@ -197,6 +200,17 @@ def _paper_signals():
 
 
 def paper(limits: bool = False, N: int = 10, group: str = "core") -> Scenario:
+    """The paper's SISO example (model (34)), ``Nu = N``, on a mildly mismatched plant.
+
+    Parameters
+    ----------
+    limits
+        With the limits ``|du| <= 0.5``, ``-1 <= u <= 2.5`` (``paper-limits``).
+    N
+        The prediction and control horizon.
+    group
+        ``core``, or ``scaling`` for a point of the horizon sweep (named ``scale-N<N>``).
+    """
     ref, dist = _paper_signals()
     name = "paper-limits" if limits else "paper"
     if group == "scaling":
@@ -240,6 +254,18 @@ def _mimo_signals(ny: int, nu: int, amplitude: float = 1.0):
 
 
 def mimo(channels: int = 4, N: int = 30, Nu: int = 10, group: str = "core") -> Scenario:
+    """A square coupled MIMO ARX case (:func:`coupled_arx`) with ``du`` and ``u`` limits.
+
+    Parameters
+    ----------
+    channels
+        The number of outputs and of inputs.
+    N, Nu
+        The prediction and control horizons.
+    group
+        ``core`` (named ``mimo4``), or ``scaling`` for a point of the channel sweep
+        (named ``scale-ch<channels>``).
+    """
     model, plant = coupled_arx(channels)
     ref, dist = _mimo_signals(channels, channels)
     name = "mimo4" if group == "core" else f"scale-ch{channels}"
@@ -261,6 +287,7 @@ def mimo(channels: int = 4, N: int = 30, Nu: int = 10, group: str = "core") -> S
 
 
 def overactuated() -> Scenario:
+    """The over-actuated case: 2 outputs, 3 inputs, input 0 saturating."""
     model, plant = coupled_arx(2, nu=3)
     ref, dist = _mimo_signals(2, 3, amplitude=1.2)
     return Scenario(
@@ -279,6 +306,7 @@ def overactuated() -> Scenario:
 
 
 def delay() -> Scenario:
+    """The delay-dominated case: ``1/(s+1)`` with 20 samples (2 s) of dead time."""
     lag = control.tf([1.0], [1.0, 1.0])
     lag_plant = control.tf([1.1], [1.1, 1.0])
     model = ARXModel.from_control(lag, dt=DT).with_delay(20)

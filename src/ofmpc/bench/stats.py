@@ -32,4 +32,5 @@ def ratio(num: float | None, den: float | None) -> float | None:
 
 
 def med(stats: dict[str, float] | None) -> float | None:
+    """The median of a :func:`summary`, or None when there is none."""
     return None if stats is None else stats.get("median")

@@ -34,6 +34,14 @@ def pinned_threads(threads: int) -> Iterator[str]:
 
 
 def check_threads(threads: int) -> int:
+    """``threads`` checked as a BLAS thread count: a positive integer, at most the cores.
+
+    Raises
+    ------
+    ConfigurationError
+        ``threads`` is not a positive integer, or exceeds the cores this process may use
+        (:func:`.fingerprint.usable_cores`).
+    """
     cores = usable_cores()
     if not isinstance(threads, int) or threads < 1:
         raise ConfigurationError(f"--threads: expected a positive integer, found {threads!r}")
@@ -121,4 +129,5 @@ def run(
 
 
 def has_errors(results: dict[str, Any]) -> bool:
+    """True when a row of the record ``results`` failed (status ``error``)."""
     return any(r["status"] == "error" for r in results["rows"])
