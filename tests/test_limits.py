@@ -29,8 +29,11 @@ SOFT_RELIABLE = ["daqp", "clarabel", "proxsuite", "osqp", "qpsolvers:daqp"]
 #: The accepted first move of every backend is within this of the exact optimum: the
 #: optimality check refines each plan on its active set (issue 10's goal: 1e-8).
 ACCEPTED_MOVE_TOL = 1e-8
-#: Fallbacks measured on 600 soft-limited lockstep steps (test below), with headroom.
-SOFT_FALLBACKS = {"osqp": 300, "proxsuite": 6}
+#: Fallbacks measured on 600 soft-limited lockstep steps (test below): osqp 114 (42 before
+#: the check cached active-set maps: OSQP sits at its iteration limit on these steps, and
+#: its outcome there flips with perturbations of 1e-9 in the reference's warm start; in
+#: OSQP's own closed loop the counts are 57 with the maps and 63 without), proxsuite 1.
+SOFT_FALLBACKS = {"osqp": 150, "proxsuite": 3}
 PLANT = control.tf([1.1], [1.0, 2.2, 1.0])
 
 
@@ -119,8 +122,9 @@ def test_active_limits_closed_loop_agree_with_reference(paper_model, backend):
 @pytest.mark.parametrize("backend", [backend_param(b) for b in SOFT_RELIABLE])
 def test_soft_output_limit_closed_loop_agree_with_reference(paper_model, backend):
     move, cost, failures, _ = _lockstep(paper_model, paper_limits(y_max=1.3), backend, 600)
-    # OSQP stops at its iteration limit on about a third of these soft-limited steps (its
-    # ADMM converges slowly on the degenerate slack rows); honest failures, each a fallback
+    # OSQP stops at its iteration limit on some of these soft-limited steps (its ADMM
+    # converges slowly on the degenerate slack rows) and the check refuses the last
+    # iterate of 7 in 10 of them; honest failures, each a fallback
     assert failures <= SOFT_FALLBACKS.get(backend, 0), failures
     assert move <= ACCEPTED_MOVE_TOL and cost <= 1e-9, (move, cost)
 
