@@ -178,9 +178,16 @@ def test_the_notes_the_budget_error_points_to_exist():
 
 
 def test_weights_and_folded_maps_cannot_be_edited_in_place():
-    mpc = MPC(PAPER, N=10, Qu=0.1)
-    for name in ("Qy_bar", "Qu_bar", "A_v", "K_c1", "K_g"):
+    mpc = MPC(PAPER, N=10, Qu=0.1, limits=Limits(du_max=1.0, y_max=1.2))
+    for owner, name in (("problem", "Qy_bar"), ("problem", "Qu_bar"), ("problem", "A_v"),
+                        ("problem", "K_g"), ("problem", "H"), ("problem", "C"),
+                        ("fastpath", "K_c1"), ("fastpath", "R"), ("fastpath", "W")):
         with pytest.raises(ValueError, match="read-only"):
-            getattr(mpc.problem, name)[0, 0] = 5.0
+            getattr(getattr(mpc, owner), name)[0, 0] = 5.0
+    with pytest.raises(AttributeError, match="immutable"):
+        mpc.problem.No = 3  # nor can its attributes be rebound
+    mpc.step(0.0, 1.0)
+    with pytest.raises(AttributeError, match="read-only"):
+        mpc.last.path = "qp"  # type: ignore[misc]  # the record of a step is frozen
     mpc.update_options(limit_tol=1e-7)  # the validated way rebuilds the problem
     assert mpc.options["limit_tol"] == 1e-7

@@ -8,7 +8,7 @@ import ofmpc
 from ofmpc import MPC, Limits, signals, simulate
 from ofmpc.exceptions import BackendNotAvailable, InfeasibleLimitsError
 from ofmpc.solvers import Backend, Solution, Status, available_backends, get_backend
-from ofmpc.testing import tolerance_for
+from ofmpc.testing import oracle, tolerance_for
 
 from .conftest import random_stable_arx
 
@@ -203,11 +203,13 @@ def test_setup_once_equals_fresh_setup_every_step(backend):
         mpc.step(y, [1.0, -1.0] if k < 20 else [-2.0, 2.0])
         P = mpc.problem
         fresh = get_backend(backend, **dict(mpc.qp.options))
-        data = P.qp_data()
-        fresh.setup(data)
-        sol = fresh.solve(P.g, P.l, P.u, P.lb, P.ub)
+        fresh.setup(P.qp_data())
+        # this step's QP formed the long way (not the controller's folded workspace)
+        h = mpc.last.history
+        g, lo, hi = oracle.qp_vectors(P, h, mpc.last.reference, h[mpc.predictor.input_slice])
+        sol = fresh.solve(g, lo, hi, P.lb, P.ub)
         # the controller applies the plan refined on the solver's active set (refine.py)
-        verdict = mpc._rungs[0].check.refine(sol.x, P.g, P.l, P.u)
+        verdict = mpc._rungs[0].check.refine(sol.x, g, lo, hi)
         assert verdict.ok, verdict
         np.testing.assert_allclose(mpc.last.z, verdict.z, atol=1e-9)
 

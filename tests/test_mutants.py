@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import ofmpc
+from ofmpc import _stepping
 from ofmpc import controller as ctl
 from ofmpc.exceptions import MeasurementError
 from ofmpc.problem import Problem
@@ -39,8 +40,8 @@ def _no_verification(mp: pytest.MonkeyPatch) -> None:
 def _time_limit_dropped(mp: pytest.MonkeyPatch) -> None:
     qp = ctl.MPC._qp
 
-    def no_budget(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out=None):
-        return qp(self, dn, hn, w, u_prev, lo, hi, None, t0, out)
+    def no_budget(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out, offset):
+        return qp(self, dn, hn, w, u_prev, lo, hi, None, t0, out, offset)
     mp.setattr(ctl.MPC, "_qp", no_budget)
 
 
@@ -63,13 +64,15 @@ def _state_drops_the_plan(mp: pytest.MonkeyPatch) -> None:
 
 def _recovery_disabled(mp: pytest.MonkeyPatch) -> None:
     def fall_back(self, u_prev, lo, hi):
-        sol = ctl.Solution(x=np.zeros(0), status=ctl.Status.INFEASIBLE, raw_status="mutant")
-        return self._fallback(u_prev, lo, np.maximum(lo, hi), sol, 0.0)
+        sol = ofmpc.solvers.Solution(x=np.zeros(0), status=ofmpc.Status.INFEASIBLE,
+                                     raw_status="mutant")
+        return self._fallback(u_prev, sol, 0.0)
     mp.setattr(ctl.MPC, "_recovery", fall_back)
 
 
 def _projection_disabled(mp: pytest.MonkeyPatch) -> None:
     mp.setattr(Problem, "project", lambda self, du0, u_prev, bounds=None: du0)
+    mp.setattr(_stepping, "project1", lambda du0, up, *lim: du0)  # the scalar route's
 
 
 def _fallback_not_shifted(mp: pytest.MonkeyPatch) -> None:

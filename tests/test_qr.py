@@ -70,55 +70,75 @@ def test_backend_lifecycle_errors():
 
 
 def test_folded_step_vectors_equal_the_formed_ones():
-    """step_vectors (g through maps folded at set-up) equals qp_vectors (f and b formed)."""
+    """StepWorkspace.fill (g through maps folded at set-up) equals the oracle (f, b formed)."""
     from ofmpc import Limits
+    from ofmpc.predictor import Predictor
+    from ofmpc.problem import ProblemData
+    from ofmpc.testing import oracle
 
     rng = np.random.default_rng(4)
     model = random_stable_arx(rng, 2, 2, 3)
     lim = Limits(du_min=-0.3, du_max=0.3, u_min=-1.0, u_max=1.0, y_min=-2.0, y_max=2.0)
-    from ofmpc.predictor import Predictor
-    from ofmpc.problem import Problem
-
-    P = Problem(Predictor(model, 9, 3), 1, [1.0, 2.0], 0.3, lim)
-    from scipy.linalg import qr
-
-    P.unconstrained_maps(qr(P.A_v, mode="economic")[0].T)
-    for preview in (False, True):
+    P = ProblemData(Predictor(model, 9, 3), 1, [1.0, 2.0], 0.3, lim)
+    ws = P.workspace()
+    for preview, offset in ((False, None), (True, None), (False, True), (True, True)):
         h = rng.normal(size=P.predictor.history_size)
         w = rng.normal(size=(8 * 2,)) if preview else rng.normal(size=2)
         d = np.concatenate([w if not preview else np.zeros(2), h])
         u_prev = rng.normal(size=3)
-        f = P.predictor.M @ h
-        P.qp_vectors(P.rhs(f, w).copy(), f, u_prev)
-        g, l, u = P.g.copy(), P.l.copy(), P.u.copy()
-        P.step_vectors(d, h, w, u_prev)
-        np.testing.assert_allclose(P.g, g, atol=1e-12)
-        np.testing.assert_allclose(P.l, l, atol=1e-12)
-        np.testing.assert_allclose(P.u, u, atol=1e-12)
+        o = rng.normal(size=9 * 2) if offset else None
+        g, lo, hi = oracle.qp_vectors(P, h, w, u_prev, o)
+        ws.fill(d, h, w, u_prev, o)
+        np.testing.assert_allclose(ws.g, g, atol=1e-12)
+        np.testing.assert_allclose(ws.l, lo, atol=1e-12)
+        np.testing.assert_allclose(ws.u, hi, atol=1e-12)
+
+
+def test_the_fast_plan_equals_a_plain_least_squares():
+    """FastPath.plan (QR folded into the maps, back substitution; or the explicit gain)
+    equals numpy's lstsq of the formed problem, with and without a preview and offset."""
+    from ofmpc.fastpath import FastPath
+    from ofmpc.predictor import Predictor
+    from ofmpc.problem import ProblemData
+    from ofmpc.testing import oracle
+
+    rng = np.random.default_rng(9)
+    model = random_stable_arx(rng, 2, 2, 3)
+    P = ProblemData(Predictor(model, 9, 4), 2, [1.0, 2.0], 0.3)
+    for explicit in (False, True):
+        fp = FastPath(P, explicit_gain=explicit)
+        for preview, offset in ((False, None), (True, None), (False, True), (True, True)):
+            h = rng.normal(size=P.predictor.history_size)
+            w = rng.normal(size=(7 * 2,)) if preview else rng.normal(size=2)
+            d = np.concatenate([w if not preview else np.zeros(2), h])
+            o = rng.normal(size=9 * 2) if offset else None
+            v, c1, ok = fp.plan(d, h, w, o)
+            assert ok and (c1 is None) == explicit
+            np.testing.assert_allclose(v, oracle.lstsq_plan(P, h, w, o), atol=1e-11)
 
 
 def test_fast_path_test_agrees_with_the_verification():
     """meets_limits (stacked rows, slacks zero) == (violation of [v; 0] is zero)."""
-    from scipy.linalg import qr
-
     from ofmpc import Limits
+    from ofmpc.fastpath import FastPath
     from ofmpc.predictor import Predictor
-    from ofmpc.problem import Problem
+    from ofmpc.problem import ProblemData
 
     rng = np.random.default_rng(8)
     model = random_stable_arx(rng, 2, 2, 2)
     lim = Limits(du_min=[-0.3, -np.inf], du_max=[0.3, 0.5], u_min=-1.0, u_max=[1.0, np.inf],
                  y_min=[-2.0, -np.inf], y_max=2.0)
-    P = Problem(Predictor(model, 8, 3), 0, 1.0, 0.3, lim)
-    P.unconstrained_maps(qr(P.A_v, mode="economic")[0].T)
+    P = ProblemData(Predictor(model, 8, 3), 0, 1.0, 0.3, lim)
+    fp, ws = FastPath(P), P.workspace()
     agree = {True: 0, False: 0}
-    for _ in range(400):
+    for k in range(400):
         h = rng.normal(size=P.predictor.history_size) * 0.5
         w = rng.normal(size=2)
         v = rng.normal(size=P.nv) * 0.1
-        P.step_vectors(np.concatenate([w, h]), h, w, h[P.predictor.input_slice])
+        o = rng.normal(size=8 * 2) * 0.3 if k % 2 else None
+        ws.fill(np.concatenate([w, h]), h, w, h[P.predictor.input_slice], o)
         z = np.concatenate([v, np.zeros(P.ns)])
-        expected = P.violation(z, 0.0) == 0.0
-        assert P.meets_limits(v, h[P.predictor.input_slice], h) == expected
+        expected = ws.violation(z, 0.0) == 0.0
+        assert fp.meets_limits(v, h, o) == expected
         agree[expected] += 1
     assert agree[True] > 20 and agree[False] > 20  # both outcomes were exercised

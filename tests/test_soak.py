@@ -162,7 +162,8 @@ def test_soak():
             injected[(kind, status.value)] += 1
             if status is not Status.OPTIMAL and info.path == "qp":
                 # the last iterate of a stopped solve, proved optimal by the check
-                assert "last iterate" in info.raw_status and info.status is Status.OPTIMAL
+                assert "last iterate" in info.raw_status and info.status is Status.OPTIMAL, (
+                    info.raw_status, info.status, status)
                 verified_iterates += 1
             elif status is not Status.OPTIMAL:  # a one-iteration solve can succeed
                 assert status in DOCUMENTED[kind], (k, kind, status)

@@ -102,15 +102,16 @@ def test_the_data_scale_is_the_largest_finite_entry():
     """Over g and the finite bounds (their pattern is fixed at set-up, as backends assume)."""
     mpc = MPC(PAPER, N=10, limits=LIMITS, solver="qr")
     P = mpc.problem
-    P.g[:] = 0.0
-    P.g[3] = -7.0
-    P.l[np.isfinite(P.l)] = -3.0
-    fin = np.flatnonzero(np.isfinite(P.u))
-    P.u[fin] = 1.0
-    P.u[fin[0]] = 40.0
+    ws = P.workspace()
+    ws.g[:] = 0.0
+    ws.g[3] = -7.0
+    ws.l[np.isfinite(ws.l)] = -3.0
+    fin = np.flatnonzero(np.isfinite(ws.u))
+    ws.u[fin] = 1.0
+    ws.u[fin[0]] = 40.0
     lb, ub = np.abs(P.lb), np.abs(P.ub)
     box = max(lb[np.isfinite(lb)].max(initial=0), ub[np.isfinite(ub)].max(initial=0))
-    assert P.data_scale() == max(40.0, 7.0, box)
+    assert ws.data_scale() == max(40.0, 7.0, box)
 
 
 def test_one_input_s_projection_on_floats_is_the_array_route_bit_for_bit():

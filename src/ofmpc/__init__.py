@@ -19,7 +19,7 @@ from .identification import RLSEstimator
 from .limits import Limits
 from .models import ARXModel
 from .predictor import Predictor
-from .problem import Problem
+from .problem import Problem, ProblemData, StepWorkspace
 from .simulation import simulate
 from .solvers import Solution, Status, available_backends
 from .statespace import StateSpaceModel, StateSpacePredictor
@@ -34,6 +34,8 @@ __all__ = [
     "MPC",
     "Predictor",
     "Problem",
+    "ProblemData",
+    "StepWorkspace",
     "StepInfo",
     "Trajectory",
     "signals",

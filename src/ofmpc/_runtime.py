@@ -39,6 +39,8 @@ def signal(
         raise error(f"{name}: {FINITE_MESSAGE}, found {reprlib.repr(arr)}")
     return arr
 
+
+
 def reference(w: Any, ny: int, N: int, No: int) -> np.ndarray:
     """The reference of one step: ``(ny,)`` (constant) or the weighted preview flattened."""
     if type(w) is np.ndarray and w.dtype == np.float64 and w.shape == (ny,):
@@ -68,3 +70,31 @@ def reference(w: Any, ny: int, N: int, No: int) -> np.ndarray:
     if not all_bounded(arr):
         raise MeasurementError(f"w: {FINITE_MESSAGE}, found {reprlib.repr(arr)}")
     return arr
+
+
+def plausible(y: Any, w: Any, ua: np.ndarray | None, rng: float,
+              window: tuple[np.ndarray, np.ndarray]) -> None:
+    """Check the data range of ``y``, ``w`` and the plausibility window of ``u_applied``.
+
+    Solvers misjudge feasible QPs built from data near 1e12 (the option ``data_range``);
+    ``u_applied`` beyond its window is a wiring error, not a measurement.
+    """
+    for name, value in (("y", y), ("w", w)):
+        size = abs(value) if type(value) in (float, int) else (
+            abs(float(value[0])) if value.shape == (1,) else float(np.abs(value).max()))
+        if size > rng:
+            raise MeasurementError(
+                f"{name}: beyond the supported data range |{name}| <= {rng:g} (option "
+                f"data_range), found {reprlib.repr(value)}; express the signals in "
+                "units that keep them smaller, or raise data_range"
+            )
+    if ua is not None:
+        lo, hi = window
+        bad = np.flatnonzero((ua < lo) | (ua > hi))
+        if bad.size:
+            i = int(bad[0])
+            raise MeasurementError(
+                f"u_applied: input {i} = {ua[i]:g} is outside its plausibility window "
+                f"[{lo[i]:g}, {hi[i]:g}] (the amplitude range widened by its width; "
+                "option u_window); the controller's state is unchanged"
+            )

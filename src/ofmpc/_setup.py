@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg
 
 from .exceptions import BackendNotAvailable, ConfigurationError, InvalidOptionError
-from .problem import Problem
+from .fastpath import FastPath
+from .problem import ProblemData
 from .refine import ActiveSetCheck
-from .solvers import Backend, available_backends, default_qp_backend, get_backend, unconstrained_qp
-from .solvers.qr_ import QRBackend
+from .solvers import Backend, available_backends, default_qp_backend, get_backend
 
 if TYPE_CHECKING:
     from .limits import Limits
@@ -31,7 +30,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 }
 
 
-def make_qp_backends(P: Problem, solver: Any, qp_solver: Any,
+def make_qp_backends(P: ProblemData, solver: Any, qp_solver: Any,
                      solver_options: dict[str, Any]) -> list[Backend]:
     """The chain of QP backends a controller tries in turn (empty: unconstrained QR only).
 
@@ -65,20 +64,20 @@ def make_qp_backends(P: Problem, solver: Any, qp_solver: Any,
 
 
 class Rung:
-    """One rung of the relaxation ladder: a problem, its backend chain, its optimality check."""
+    """One rung of the relaxation ladder: its problem data and workspace, backends, check."""
 
-    __slots__ = ("name", "problem", "backends", "check")
+    __slots__ = ("name", "data", "workspace", "backends", "check")
 
-    def __init__(self, name: str, problem: Problem, backends: list[Backend], R: np.ndarray,
+    def __init__(self, name: str, data: ProblemData, backends: list[Backend], R: np.ndarray,
                  tol: float, owner: object) -> None:
-        self.name, self.problem, self.backends = name, problem, backends
-        P = problem
-        L = np.eye(P.nz)
-        L[: P.nv, : P.nv] = R.T  # H_vv = A_v^T A_v = R1^T R1; the slack block is I
-        self.check = ActiveSetCheck(P.H, P.C, P.lb, P.ub, L, tol=tol)
+        self.name, self.data, self.backends = name, data, backends
+        self.workspace = data.workspace()
+        L = np.eye(data.nz)
+        L[: data.nv, : data.nv] = R.T  # H_vv = A_v^T A_v = R1^T R1; the slack block is I
+        self.check = ActiveSetCheck(data.H, data.C, data.lb, data.ub, L, tol=tol)
         for backend in backends:
             backend.claim(owner)
-            backend.setup(P.qp_data())
+            backend.setup(data.qp_data())
 
 
 class Built:
@@ -87,32 +86,24 @@ class Built:
     def __init__(self, predictor: Predictor, No: int, Qy: Any, Qu: Any, limits: Limits | None,
                  solver: Any, qp_solver: Any, solver_options: dict[str, Any],
                  options: dict[str, Any], owner: object) -> None:
-        self.problem = P = Problem(predictor, No, Qy, Qu, limits)
-        self.qr = QRBackend()
-        self.qr.setup(unconstrained_qp(P.H[: P.nv, : P.nv], np.zeros(P.nv), P.A_v))
+        self.problem = P = ProblemData(predictor, No, Qy, Qu, limits)
+        self.fastpath = FastPath(P, options["explicit_gain"])
         chain = make_qp_backends(P, solver, qp_solver, solver_options)
         self.qp: Backend | None = chain[0] if chain else None
         named = isinstance(solver, str) and solver.strip().lower() == "qr"
         self.solver_name = "qr" if self.qp is None or named else self.qp.name
-        Q1T = cast(np.ndarray, self.qr.Q1)  # set up with A: Q1 exists
-        P.unconstrained_maps(Q1T)
-        self.R = self.qr.R
+        R = self.fastpath.R
         tol = options["kkt_tol"]
         # the relaxation ladder (limits.py): the limits as configured, then, when some
         # output limits are hard, the same limits all soft
         self.rungs: list[Rung] = []
         if chain:
             _check_budget(chain, options["time_limit"])
-            self.rungs.append(Rung("configured", P, chain, self.R, tol, owner))
+            self.rungs.append(Rung("configured", P, chain, R, tol, owner))
             if P.hard_outputs:
-                soft = Problem(predictor, No, Qy, Qu, limits, soften=True)
-                soft.unconstrained_maps(Q1T)
-                self.rungs.append(Rung("softened", soft, [b.fresh() for b in chain], self.R,
+                soft = ProblemData(predictor, No, Qy, Qu, limits, soften=True)
+                self.rungs.append(Rung("softened", soft, [b.fresh() for b in chain], R,
                                        tol, owner))
-        self.gain = None
-        if options["explicit_gain"]:
-            Rinv = scipy.linalg.solve_triangular(self.R, np.eye(P.nv))
-            self.gain = (Rinv @ P.K_c1, Rinv @ P.K_pw, Rinv @ P.K_ph)
         self.constrained = self.qp is not None and (P.has_constraints or not options["fast_path"])
 
 
@@ -132,7 +123,7 @@ def _check_budget(chain: list[Backend], time_limit: float | None) -> None:
         )
 
 
-def _choose_qp_backend(P: Problem, solver: Any, qp_solver: str | None,
+def _choose_qp_backend(P: ProblemData, solver: Any, qp_solver: str | None,
                        solver_options: dict[str, Any]) -> Backend | None:
     if qp_solver is not None and not (isinstance(solver, str) and solver.strip() == "qr"):
         raise ConfigurationError(

@@ -33,7 +33,6 @@ from typing import TYPE_CHECKING, Any
 
 import control
 import numpy as np
-import scipy.linalg
 
 from .exceptions import ConfigurationError
 
@@ -55,8 +54,7 @@ def law_matrices(mpc: MPC) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
             "third input; its linear law is not exported (use an observer model)"
         )
     ny, nu, H = pred.ny, pred.nu, pred.history_size
-    P = mpc.problem
-    F = scipy.linalg.solve_triangular(mpc.qr.R, P.K_c1)[:nu]  # v_0 = F [w; h_k]
+    F = mpc.unconstrained_gain(first_move=True)  # v_0 = F [w; h_k]
     Fw, Fh = F[:, :ny], F[:, ny:]
     L = Fh.copy()
     if pred.form == "incremental":

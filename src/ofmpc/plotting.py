@@ -422,7 +422,7 @@ def _names(model: Any, attr: str, size: int, prefix: str, past: Trajectory | Non
 def _plan(info: Any, plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Increments and amplitudes of the plan (incremental or positional form)."""
     u_prev = np.asarray(info.u) - np.asarray(info.du)
-    predictor = getattr(getattr(info, "_problem", None), "predictor", None)
+    predictor = getattr(info, "predictor", None)
     if getattr(predictor, "form", "incremental") == "positional":
         u_plan = plan
         du_plan = np.diff(np.vstack([u_prev, plan]), axis=0)
@@ -457,7 +457,7 @@ def _past(
             t_u, u, du = past.t[lo:k], past.u[lo:k], past.du[lo:k]
         t_end = np.append(t_u, k * dt)
         return t_y, y, t_end, _hold(u), t_end, _hold(du)
-    predictor = getattr(getattr(info, "_problem", None), "predictor", None)
+    predictor = getattr(info, "predictor", None)
     split = getattr(predictor, "split_history", None)
     if callable(split) and getattr(predictor, "n", None):
         y_hist, u_hist = split(np.asarray(info.history))  # most recent first

@@ -10,7 +10,7 @@ import numpy as np
 from .solvers import Status
 
 if TYPE_CHECKING:
-    from .problem import Problem
+    from .problem import ProblemData
 
 #: Paths a step can take, as reported in ``StepInfo.path``.
 PATHS = ("unconstrained", "fast", "qp", "fallback", "recovery", "hold")
@@ -46,10 +46,14 @@ class ActiveLimit:
 
 
 class StepInfo:
-    """What one control step did (``MPC.last``); read-only.
+    """What one control step did (``MPC.last``); frozen.
 
-    Built by the controller with keyword arguments only (``MPC._commit``, the one commit
-    of :meth:`~ofmpc.MPC.step` and :meth:`~ofmpc.MPC.hold`).
+    Built with keyword arguments only (the controller's one commit of
+    :meth:`~ofmpc.MPC.step` and :meth:`~ofmpc.MPC.hold`).  It holds copies of the step's
+    data and the controller's immutable :class:`~ofmpc.problem.ProblemData`, never a
+    live buffer: a later step cannot change what it says.  The derived fields (the
+    plan's predictions, its cost, the active limits) are computed from its own data on
+    first access.
 
     Attributes
     ----------
@@ -57,8 +61,8 @@ class StepInfo:
         Step index (0 for the first step after a reset).
     u, du
         The applied input ``u_k`` and its increment ``u_k - u_{k-1}``.
-    slack
-        Soft output-limit slacks, one per limited output channel.
+    z
+        The applied plan with its slacks, ``[v; s]``.
     status, raw_status
         The unified :class:`~ofmpc.Status` and the backend's own status text, after the
         library's own verification of the plan.
@@ -82,67 +86,68 @@ class StepInfo:
     verdict
         The optimality check of a QP plan (:class:`~ofmpc.refine.Verdict`: KKT residuals,
         active-set corrections); None on the other paths.
+    predictor, form
+        The controller's :class:`~ofmpc.Predictor` (immutable maps) and its form.
 
     The plan, predictions, cost and active limits are the properties :attr:`plan`,
     :attr:`y_pred`, :attr:`cost` and :attr:`active_limits`.
     """
 
-    __slots__ = (
-        "k",
-        "u",
-        "du",
-        "z",
-        "status",
-        "raw_status",
-        "path",
-        "backend",
-        "iterations",
-        "solve_time",
-        "step_time",
-        "violation",
-        "_problem",
-        "_d",
-        "_preview",
-        "_c1",
-        "_limit_tol",
-        "_cache",
-        "rung",
-        "verdict",
-    )
+    __slots__ = ("_f", "_cache")
+    _f: tuple[Any, ...]
+    _cache: dict[str, Any]
 
-    def __init__(
-        self,
-        *,
-        k: int,
-        u: np.ndarray,
-        du: np.ndarray,
-        z: np.ndarray,
-        status: Status,
-        raw_status: str,
-        path: str,
-        backend: str,
-        iterations: int,
-        solve_time: float,
-        step_time: float,
-        violation: float,
-        problem: Problem,
-        d: np.ndarray,
-        preview: np.ndarray | None = None,
-        c1: np.ndarray | None = None,
-        limit_tol: float = 1e-6,
-        rung: str = "",
-        verdict: Any = None,
-    ) -> None:
-        self.k, self.u, self.du, self.z = k, u, du, z
-        self.status, self.raw_status, self.path, self.backend = status, raw_status, path, backend
-        self.iterations, self.solve_time, self.step_time = iterations, solve_time, step_time
-        self.violation = violation
-        # d = [w; h_k]: the step's data (constant reference, history); preview: the
-        # weighted reference preview when one was given instead
-        self._problem, self._d, self._preview, self._c1 = problem, d, preview, c1
-        self._limit_tol = limit_tol
-        self.rung, self.verdict = rung, verdict
-        self._cache: dict[str, Any] = {}
+    def __init__(self, *, k: int, u: Any, du: Any, z: np.ndarray, status: Status,
+                 raw_status: str, path: str, backend: str, iterations: int,
+                 solve_time: float, step_time: float, violation: float, data: ProblemData,
+                 d: np.ndarray, preview: np.ndarray | None = None,
+                 c1: np.ndarray | None = None, limit_tol: float = 1e-6, rung: str = "",
+                 verdict: Any = None) -> None:
+        object.__setattr__(self, "_f", (
+            k, u, du, z, status, raw_status, path, backend, iterations, solve_time,
+            step_time, violation, rung, verdict, data, d, preview, c1, limit_tol))
+        object.__setattr__(self, "_cache", {})
+
+    @classmethod
+    def _of(cls, fields: tuple[Any, ...]) -> StepInfo:
+        """A record from the controller's field tuple (order of ``_FIELDS``), unchecked."""
+        info = cls.__new__(cls)
+        object.__setattr__(info, "_f", fields)
+        object.__setattr__(info, "_cache", {})
+        return info
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"StepInfo is read-only ({name!r})")
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickles and copies carry the fields (the cache is recomputed)."""
+        return (StepInfo._of, (self._f,))
+
+    k = property(lambda self: self._f[0], doc="Step index (0 after a reset).")
+    u = property(lambda self: _vec(self._f[1]), doc="The applied input ``u_k``.")
+    du = property(lambda self: _vec(self._f[2]), doc="The applied increment ``du_k``.")
+    z = property(lambda self: self._f[3], doc="The applied plan and slacks ``[v; s]``.")
+    status = property(lambda self: self._f[4], doc="The unified :class:`~ofmpc.Status`.")
+    raw_status = property(lambda self: self._f[5], doc="The backend's own status text.")
+    path = property(lambda self: self._f[6], doc="The path the step took (``PATHS``).")
+    backend = property(lambda self: self._f[7], doc="The backend that produced the plan.")
+    iterations = property(lambda self: self._f[8], doc="Solver iterations.")
+    solve_time = property(lambda self: self._f[9], doc="Seconds in the solver.")
+    step_time = property(lambda self: self._f[10], doc="Seconds in the whole step.")
+    violation = property(lambda self: self._f[11], doc="Hard-limit violation of a rejected point.")
+    rung = property(lambda self: self._f[12], doc="The rung of the relaxation ladder.")
+    verdict = property(lambda self: self._f[13], doc="The optimality check of a QP plan.")
+    data = property(lambda self: self._f[14], doc="The controller's immutable problem data.")
+
+    @property
+    def predictor(self) -> Any:
+        """The controller's :class:`~ofmpc.Predictor` (its maps are read-only)."""
+        return self._f[14].predictor
+
+    @property
+    def form(self) -> str:
+        """``"incremental"`` or ``"positional"``."""
+        return str(self._f[14].predictor.form)
 
     @property
     def plan(self) -> np.ndarray:
@@ -151,7 +156,7 @@ class StepInfo:
         Increments (incremental form) or amplitudes (positional form); after a fallback,
         the plan actually applied.
         """
-        P = self._problem
+        P = self.data
         return self.z[: P.nv].reshape(P.predictor.Nu, P.predictor.nu)
 
     @property
@@ -160,7 +165,7 @@ class StepInfo:
 
         Zero where the output has no soft limit or the row is not in the QP.
         """
-        P = self._problem
+        P = self.data
         pred = P.predictor
         s = np.zeros(pred.N * pred.ny)
         s[P.slack_rows] = self.z[P.nv :]
@@ -169,14 +174,14 @@ class StepInfo:
     @property
     def history(self) -> np.ndarray:
         """The history vector ``h_k`` the step used (layout: :class:`~ofmpc.Predictor`)."""
-        return self._d[self._problem.predictor.ny :]
+        return self._f[15][self.data.predictor.ny :]
 
     @property
     def reference(self) -> np.ndarray:
         """The reference used: ``(ny,)`` constant, or the weighted preview, flattened."""
-        if self._preview is not None:
-            return self._preview
-        return self._d[: self._problem.predictor.ny]
+        if self._f[16] is not None:
+            return self._f[16]  # type: ignore[no-any-return]
+        return self._f[15][: self.data.predictor.ny]
 
     @property
     def y_pred(self) -> np.ndarray:
@@ -185,8 +190,8 @@ class StepInfo:
         Computed on first access (``y_hat = M h_k + G v``, eq. (19)-(22)).
         """
         if "y_pred" not in self._cache:
-            pred = self._problem.predictor
-            yp = pred.M @ self.history + pred.G @ self.z[: self._problem.nv]
+            pred = self.data.predictor
+            yp = pred.M @ self.history + pred.G @ self.z[: self.data.nv]
             self._cache["y_pred"] = yp.reshape(pred.N, pred.ny)
         return self._cache["y_pred"]  # type: ignore[no-any-return]
 
@@ -198,13 +203,14 @@ class StepInfo:
         :meth:`~ofmpc.MPC.hold`.  Computed on first access.
         """
         if "cost" not in self._cache:
-            P = self._problem
+            P = self.data
             if self.path == "hold":
                 J = float("nan")
             else:
-                b = P.rhs(P.predictor.M @ self.history, self.reference).copy()
-                if self._c1 is not None:  # the loss vector of eq. (31): J = ||b||^2 - ||c1||^2
-                    J = max(float(b @ b - self._c1 @ self._c1), 0.0)
+                b = P.rhs(P.predictor.M @ self.history, self.reference)
+                c1 = self._f[17]
+                if c1 is not None:  # the loss vector of eq. (31): J = ||b||^2 - ||c1||^2
+                    J = max(float(b @ b - c1 @ c1), 0.0)
                 else:
                     J = P.cost(self.z, b)
             self._cache["cost"] = J
@@ -219,7 +225,7 @@ class StepInfo:
         :meth:`find_active_limits`.
         """
         if "active" not in self._cache:
-            self._cache["active"] = self.find_active_limits(self._limit_tol)
+            self._cache["active"] = self.find_active_limits(self._f[18])
         return self._cache["active"]  # type: ignore[no-any-return]
 
     def find_active_limits(self, tol: float = 1e-6) -> tuple[ActiveLimit, ...]:
@@ -231,7 +237,7 @@ class StepInfo:
         horizon (amplitudes ``u_{k+j} = u_{k-1} + du_k + ... + du_{k+j}`` from this step's
         ``u_{k-1}``) and the soft output limits on the predictions :attr:`y_pred`.
         """
-        P = self._problem
+        P = self.data
         lim = P.limits
         if lim is None:
             return ()
@@ -268,3 +274,8 @@ class StepInfo:
             f"status={self.status.value!r}, backend={self.backend!r}, "
             f"solve_time={self.solve_time:.3g}, step_time={self.step_time:.3g})"
         )
+
+
+def _vec(value: Any) -> np.ndarray:
+    """A signal of the record as an array (the scalar path records Python floats)."""
+    return np.array((value,)) if type(value) is float else value  # type: ignore[no-any-return]

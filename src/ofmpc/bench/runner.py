@@ -30,6 +30,7 @@ from ..controller import MPC
 from ..exceptions import BackendNotAvailable, UnknownSolverError
 from ..plants import as_plant
 from ..solvers import Backend, available_backends
+from ..testing import oracle
 from . import floor
 from .scenarios import Scenario
 
@@ -314,17 +315,18 @@ def reference_move(P: Any, pred: Any, ref: str | None, h: np.ndarray, w: np.ndar
     """The first move ``du_k`` of the tight reference solution.
 
     At history ``h`` and reference ``w``; None when there is no reference solver or it
-    failed.  Overwrites the problem's per-step vectors (``P.g``, ``P.l``, ``P.u``).
+    failed.  The QP is formed the long way (:mod:`ofmpc.testing.oracle`), not through the
+    controller's folded maps.
     """
-    f = pred.M @ h
-    b = P.rhs(f, w).copy()
+    z: np.ndarray | None
     if ref == "lstsq":
-        z = np.linalg.lstsq(P.A_v, b, rcond=None)[0]
+        z = oracle.lstsq_plan(P, h, w)
     elif ref is None:
         return None
     else:
-        P.qp_vectors(b, f, h[pred.input_slice])
-        z = floor.reference_qp(P.H, P.C, P.g, P.l, P.u, P.lb, P.ub, ref)
+        g, lo, hi = oracle.qp_vectors(P, h, w, h[pred.input_slice])
+        z = floor.reference_qp(P.H.copy(), P.C.copy(), g, lo, hi, P.lb.copy(), P.ub.copy(),
+                               ref)  # copies: C solvers take writable buffers
         if z is None:
             return None
     nu = pred.nu
@@ -343,9 +345,8 @@ def _offline(row: RowResult, mpc: MPC, infos: list[Any], with_reference: bool):
             continue
         h = info.history
         if info.path in ("qp", "fallback") and info.backend != "qr":
-            f = pred.M @ h
-            P.qp_vectors(P.rhs(f, info.reference).copy(), f, h[pred.input_slice])
-            sequence.append((P.g.copy(), P.l.copy(), P.u.copy(), P.lb, P.ub))
+            g, lo, hi = oracle.qp_vectors(P, h, info.reference, h[pred.input_slice])
+            sequence.append((g, lo, hi, P.lb.copy(), P.ub.copy()))
         if with_reference:
             first = reference_move(P, pred, ref, h, info.reference)
             if first is not None:

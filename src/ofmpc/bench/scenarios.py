@@ -362,7 +362,8 @@ def resolve(names: list[str] | None, steps: int | None = None) -> list[Scenario]
     wanted: list[str] = []
     for name in names or ["core"]:
         key = name.strip().lower()
-        expanded = GROUPS.get(key, (key,))
+        known = {n.lower(): n for n in SCENARIOS}  # names are matched ignoring case
+        expanded = GROUPS.get(key, (known.get(key, key),))
         for item in expanded:
             if item not in SCENARIOS:
                 raise ConfigurationError(

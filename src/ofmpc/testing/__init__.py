@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import analysis, invariants, tolerances
+from . import analysis, invariants, oracle, tolerances
 from .analysis import closed_loop_poles, closed_loop_radius, linear_law, steady_state_input
 from .invariants import (
     Report,
@@ -55,6 +55,7 @@ __all__ = [
     "closed_loop_radius",
     "invariants",
     "linear_law",
+    "oracle",
     "steady_state_allowed",
     "steady_state_input",
     "strategies",

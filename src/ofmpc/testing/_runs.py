@@ -18,32 +18,20 @@ _KEEP = object()
 
 
 def rebuild(mpc: MPC, *, solver: Any = _KEEP, limits: Any = _KEEP, **options: Any) -> MPC:
-    """A fresh controller (same class) with ``mpc``'s configuration.
-
-    The model, horizons, weights, form, limits and options are ``mpc``'s.
+    """A fresh controller (same class) with ``mpc``'s configuration: :meth:`MPC.clone`.
 
     ``solver`` is a backend name, a :class:`~ofmpc.solvers.Backend` (cloned: a backend is
     set up for one controller only) or a zero-argument factory of one; by default the
-    controller's own backend, cloned.  ``options`` override the controller options
-    (``fast_path``, ``warm_start``, ...).
+    controller's own chain, fresh.  ``limits`` and ``options`` (``fast_path``,
+    ``warm_start``, ...) override the controller's.
     """
-    P = mpc.problem
-    kwargs: dict[str, Any] = {
-        "N": mpc.N,
-        "Nu": mpc.Nu,
-        "No": mpc.No,
-        "Qy": P.Qy_bar,
-        "Qu": P.Qu_bar,
-        "form": mpc.form,
-        "limits": mpc.limits if limits is _KEEP else limits,
-        **{**mpc.options, **options},
-    }
-    if solver is _KEEP:
-        # a QR controller with limits behaves exactly as one given its QP backend instance
-        solver = "qr" if mpc.qp is None else mpc.qp
-    kwargs["solver"] = clone_backend(solver)
-    cls = type(mpc) if isinstance(mpc, MPC) else MPC  # a subclass stays itself
-    return cls(mpc.model, **kwargs)
+    overrides: dict[str, Any] = dict(options)
+    if limits is not _KEEP:
+        overrides["limits"] = limits
+    if solver is not _KEEP:
+        overrides["solver"] = clone_backend(solver)
+        overrides["qp_solver"] = None
+    return mpc.clone(**overrides)
 
 
 def clone_backend(solver: Any) -> Any:

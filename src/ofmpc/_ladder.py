@@ -1,0 +1,237 @@
+"""The QP side of a control step: the relaxation ladder, the verification, the fallback.
+
+:class:`QPSteps` is a part of :class:`~ofmpc.MPC` (a mixin on the controller's state:
+its rungs, options, last plan).  A step whose unconstrained plan misses a limit comes
+here (DESIGN.md, "Data flow of one control step", 4):
+
+* the first move's bounds at ``u_{k-1}``; beyond the amplitude range farther than one move
+  returns: the recovery move (every input, or the QP keeps the others);
+* each rung of the ladder (limits as configured, then softened), each backend of its chain
+  in turn: this step's vectors in the rung's workspace, the solve (in exactly scaled units
+  when the data are large), the optimality check (:mod:`ofmpc.refine`); the first verified
+  plan wins;
+* none verified: the documented fallback (the previous plan shifted by one move, clipped).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING, Any, cast
+
+import numpy as np
+
+from .solvers import Backend, Solution, Status
+
+if TYPE_CHECKING:
+    from ._setup import Rung
+    from .problem import ProblemData, StepWorkspace
+
+__all__ = ["Outcome", "QPSteps"]
+
+#: Data scale beyond which a QP is handed to its solver in scaled units.
+SCALE_FROM = 1e4
+
+
+class Outcome:
+    """How a step's plan was found."""
+
+    __slots__ = ("z", "solution", "path", "backend", "data", "rung", "c1", "solve_time",
+                 "violation", "verdict", "bounds")
+
+    def __init__(self, z: np.ndarray, solution: Solution, path: str, backend: str,
+                 data: ProblemData, rung: str, c1: np.ndarray | None, solve_time: float,
+                 violation: float = 0.0, verdict: Any = None) -> None:
+        self.z, self.solution, self.path, self.backend = z, solution, path, backend
+        self.data, self.rung, self.c1, self.solve_time = data, rung, c1, solve_time
+        self.violation, self.verdict = violation, verdict
+        self.bounds: tuple[np.ndarray, np.ndarray] | None = None
+
+
+class QPSteps:
+    """The controller's QP steps (mixed into :class:`~ofmpc.MPC`)."""
+
+    problem: ProblemData
+    _rungs: list[Rung]
+    _options: dict[str, Any]
+    _plan: np.ndarray | None
+    _reserve: float
+    qp: Backend | None
+    predictor: Any
+
+    def _limited(self, dn, hn, w, u_prev, time_limit, t0, offset=None) -> Outcome:
+        """The plan of a step whose unconstrained plan misses a limit (module docstring)."""
+        P = self.problem
+        lo, hi = P.first_move_bounds(u_prev)
+        out = lo > hi
+        if out.any():
+            if out.all() or self.predictor.form != "incremental":
+                found = self._recovery(u_prev, lo, hi)
+            else:  # only those inputs recover; the QP optimises the others around theirs
+                found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out, offset)
+        else:
+            found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, None, offset)
+        found.bounds = (lo, hi)  # the projection then reuses them
+        return found
+
+    def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out, offset) -> Outcome:
+        """Climb the ladder: each rung's backends in turn; the first verified plan wins.
+
+        ``time_limit`` bounds the whole step: each solve gets what is left of it, less a
+        reserve for the check after it (a running mean of its cost, doubled).
+        """
+        failures: list[str] = []
+        status, solve_time, point = Status.ERROR, 0.0, np.zeros(0)
+        for rung in self._rungs:
+            D, ws = rung.data, rung.workspace
+            ws.fill(dn, hn, w, u_prev, offset)
+            if out is not None:
+                ws.recovering(out, lo, hi)
+            for backend in rung.backends:
+                budget = None
+                if time_limit is not None and backend.supports_time_limit:
+                    budget = time_limit - (time.perf_counter() - t0) - self._reserve
+                    if budget <= 0.0:
+                        failures.append(f"{backend.name}: the step's time budget was spent")
+                        return self._fallback(u_prev, _failed(Status.TIME_LIMIT, failures,
+                                                              point), solve_time)
+                warm = None
+                if self._options["warm_start"] and backend.supports_warm_start:
+                    warm = self._warm(D.nz, D.nv)
+                sol = scaled_solve(backend, ws, warm, budget)
+                solve_time += sol.solve_time
+                t_check = time.perf_counter()
+                verdict, status, why = _verify(rung, sol)
+                self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
+                if verdict is None:
+                    failures.append(f"{backend.name}: {why}")
+                    if rung is self._rungs[0]:  # the rejected point, for last.violation
+                        point = sol.x if sol.candidate is None else sol.candidate
+                    continue
+                z = cast(np.ndarray, verdict.z)
+                self._plan = z[: D.nv].copy()
+                if verdict.changes > 0:
+                    why += f" (refined: {verdict.changes} active-set corrections)"
+                elif verdict.changes < 0:
+                    why += " (the solver's point verified as it is)"
+                path = "qp"
+                if out is not None:
+                    path = "recovery"
+                    why = (f"inputs {np.flatnonzero(out).tolist()} recover at the rate limit; "
+                           f"the others optimised: {why}")
+                accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=why,
+                                    iterations=sol.iterations, solve_time=sol.solve_time)
+                return Outcome(z, accepted, path, backend.name, D, rung.name, None,
+                               solve_time, 0.0, verdict)
+        return self._fallback(u_prev, _failed(status, failures, point), solve_time)
+
+    def _warm(self, nz: int, nv: int) -> np.ndarray | None:
+        """The warm start: the last plan shifted, zero slacks."""
+        if self._plan is None:
+            return None
+        z = np.zeros(nz)
+        z[:nv] = self._shifted(self._plan)
+        return z
+
+    def _shifted(self, v: np.ndarray) -> np.ndarray:
+        """The plan ``v`` shifted by one move (last move: zero increment / held amplitude)."""
+        nu, nv = self.predictor.nu, self.problem.nv
+        out = v.copy()
+        out[:-nu] = v[nu:nv]
+        out[-nu:] = 0.0 if self.predictor.form == "incremental" else v[nv - nu : nv]
+        return out
+
+    def _fallback(self, u_prev: np.ndarray, sol: Solution, solve_time: float) -> Outcome:
+        """The documented fallback: the previous plan shifted by one move.
+
+        Its first move is clipped to the hard limits; a zero increment when there is no
+        previous plan.
+        """
+        P, nu = self.problem, self.predictor.nu
+        if self._plan is not None:
+            v = self._shifted(self._plan)
+        else:
+            v = np.zeros(P.nv)
+            if self.predictor.form == "positional":
+                v[:] = np.tile(u_prev, self.predictor.Nu)
+        du0 = v[:nu] if self.predictor.form == "incremental" else v[:nu] - u_prev
+        du0 = P.project(du0, u_prev)  # clipped to the hard limits (recovery beyond them)
+        v[:nu] = du0 if self.predictor.form == "incremental" else u_prev + du0
+        self._plan = v  # consecutive fallbacks keep shifting; no warm start from a failure
+        z = np.concatenate([v, np.zeros(P.ns)])
+        x = sol.x
+        violation = self._rungs[0].workspace.violation(
+            x, self._options["limit_tol"], soft=False) if x.shape == (P.nz,) and x.size else 0.0
+        return Outcome(z, sol, "fallback", self.qp.name if self.qp else "", P, "", None,
+                       solve_time, violation)
+
+    def _recovery(self, u_prev: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Outcome:
+        """Hard limits unreachable this step: move toward the amplitude range at the rate limit."""
+        P, nu = self.problem, self.predictor.nu
+        # Below the range: lo = u_min - u_prev > du_max = hi >= 0 -> move by hi (= du_max);
+        # above it: hi = u_max - u_prev < du_min = lo <= 0 -> move by lo (= du_min).
+        du0 = np.where(lo > hi, np.where(lo > 0, hi, lo), np.clip(0.0, lo, hi))
+        z = np.zeros(P.nz)
+        if self.predictor.form == "incremental":
+            z[:nu] = du0
+        else:
+            z[: P.nv] = np.tile(u_prev + du0, self.predictor.Nu)
+        self._plan = None
+        sol = Solution(x=z, status=Status.INFEASIBLE,
+                       raw_status="hard limits unreachable from u_{k-1}: recovering at the "
+                       "rate limit")
+        return Outcome(z, sol, "recovery", "", P, "", None, 0.0)
+
+
+def _verify(rung: Rung, sol: Solution) -> tuple[Any, Status, str]:
+    """Judge the solver's point: ``(verdict, status, text)``.
+
+    The verdict when the solver's point (or, stopped at its iteration limit, its last
+    iterate) proves optimal, else None with the status to report and why.
+    """
+    D, ws, raw = rung.data, rung.workspace, sol.raw_status
+    if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
+        x, status = sol.x, Status.INACCURATE
+    elif sol.status is Status.ITERATION_LIMIT and sol.candidate is not None:
+        x, status, raw = sol.candidate, sol.status, f"{raw} (last iterate)"
+    else:
+        return None, sol.status, raw
+    if x.shape != (D.nz,) or not np.isfinite(x).all():
+        return None, status, f"{raw} (verification: the plan is not a finite vector)"
+    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (sol.y_box, sol.y_rows))
+    if not verdict.ok:
+        return None, status, f"{raw}; optimality check: {verdict.reason}"
+    return verdict, Status.OPTIMAL, raw
+
+
+def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
+                 budget: float | None) -> Solution:
+    """Solve this step's QP, in scaled units when its data are large.
+
+    With ``z = s zs`` the QP ``min 1/2 z'Hz + g'z, l <= Cz <= u, lb <= z <= ub`` is
+    ``s^2`` times ``min 1/2 zs'H zs + (g/s)'zs`` with the bounds divided by ``s``: the same
+    problem, whose vectors are of order one for ``s`` the size of the data.  ``s`` is a
+    power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
+    QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
+    them.  The point (and a stopped solve's last iterate) comes back in the QP's units.
+    """
+    D = ws.data
+    size = ws.data_scale()
+    if not size > SCALE_FROM:  # the vectors are the library's own: the trusted entry
+        return backend.solve_trusted(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
+    s = 2.0 ** math.frexp(size)[1]
+    sol = backend.solve_trusted(ws.g / s, ws.l / s, ws.u / s, D.lb / s, D.ub / s,
+                                None if warm is None else warm / s, budget)
+    cand = None if sol.candidate is None else sol.candidate * s
+    return Solution(x=sol.x * s, status=sol.status,
+                    raw_status=f"{sol.raw_status} (scaled 1/{s:g})",
+                    iterations=sol.iterations, solve_time=sol.solve_time, candidate=cand)
+
+
+def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:
+    """The Solution reported on a fallback.
+
+    It carries the last failure's status, every reason, and the last rejected point of the
+    configured rung (its hard-limit violation is reported).
+    """
+    return Solution(x=point, status=status, raw_status="; ".join(failures))

@@ -1,0 +1,156 @@
+"""The unconstrained plan of eq. (31) and the fast-path test (DESIGN.md, "The fast path").
+
+The least-squares matrix ``A_v = [Qy G_w; Qu]`` is factorised once, ``A_v = Q1 R1``
+(economic Householder QR).  The coefficients ``c1 = Q1^T b`` of the step's right-hand side
+``b = [Qy (w - f)_w; 0]`` are linear in the step's data ``d = [w; h_k]`` (a constant
+reference, then the history): folding ``Q1^T`` through the predictor's maps once gives
+``c1 = K_c1 d`` (a preview ``w``: ``K_pw w + K_ph h``), so a step costs one matrix-vector
+product and the back substitution ``R1 v = c1`` (LAPACK ``dtrtrs``), or, with the
+explicit gain ``R1^{-1}`` folded in as well, one product.
+
+With limits present the plan is kept when it meets every limit with zero slacks: every
+finite limit is a row of ``W v + E h <= c`` (the box, the hard rows whose bounds move
+with ``u_{k-1}``, which is part of ``h``, and the output rows whose bounds move with
+``f = M h``).  Such a plan of the unconstrained problem is the QP optimum.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+from scipy.linalg.lapack import dtrtrs
+
+from .exceptions import IllPosedProblemError
+from .problem import ProblemData
+
+__all__ = ["FastPath"]
+
+
+class FastPath:
+    """The QR factor, the folded maps, the explicit gain and the fast-path rows.
+
+    Parameters
+    ----------
+    data
+        The controller's :class:`~ofmpc.problem.ProblemData`.
+    explicit_gain
+        Fold ``R1^{-1}`` into the maps (one product per step instead of the back
+        substitution; the same plan to rounding).
+    rank_tol
+        ``A_v`` is refused as rank deficient when ``min |R_ii| <= rank_tol max(1, max |R_ii|)``.
+
+    Raises
+    ------
+    IllPosedProblemError
+        ``A_v`` is rank deficient (no unique plan).
+    """
+
+    def __init__(self, data: ProblemData, explicit_gain: bool = False,
+                 rank_tol: float = 1e-10) -> None:
+        Q1, R = scipy.linalg.qr(data.A_v, mode="economic")
+        diag = np.abs(np.diag(R))
+        if diag.size and diag.min() <= rank_tol * max(diag.max(), 1.0):
+            raise IllPosedProblemError(
+                "qr: the least-squares matrix [Qy G; Qu] is rank deficient "
+                f"(smallest |R_ii| = {diag.min():.3g}); raise Qu or check the model's gain"
+            )
+        self.data = data
+        self.R = np.asfortranarray(R)
+        self.Q1T = np.ascontiguousarray(Q1.T)
+        top = self.Q1T[:, : data.n_top]
+        self.K_c1 = np.ascontiguousarray(top @ np.hstack([data.Qy_const, -data.QyM]))
+        self.K_pw = np.ascontiguousarray(top @ data.Qy_bar)
+        self.K_ph = np.ascontiguousarray(-top @ data.QyM)
+        self.gain: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        if explicit_gain:
+            Rinv = scipy.linalg.solve_triangular(self.R, np.eye(data.nv))
+            self.gain = (Rinv @ self.K_c1, Rinv @ self.K_pw, Rinv @ self.K_ph)
+        self.W, self.E, self.c = self._rows()
+        for value in vars(self).values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+
+    def _rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every finite limit as a row of ``W v + E h <= c`` (slacks zero)."""
+        D = self.data
+        nv, m, P = D.nv, D.m_hard, D.predictor
+        W, E, c = [], [], []
+        eye = np.eye(nv)
+        for sign, bound in ((-1.0, D.lb[:nv]), (1.0, D.ub[:nv])):
+            fin = np.nonzero(np.isfinite(bound))[0]
+            W.append(sign * eye[fin])
+            E.append(np.zeros((fin.size, P.history_size)))
+            c.append(sign * bound[fin])
+        # hard rows: l0 - O u_prev <= C v <= u0 - O u_prev; soft: l0 - M_s h <= C v <= u0 - M_s h
+        shift = np.zeros((D.C.shape[0], P.history_size))
+        shift[:m, P.input_slice] = D.row_O
+        if D.f_idx.size:
+            shift[m:] = D.M_soft
+        Cv = D.C[:, :nv]
+        for sign, bound in ((-1.0, D.l0), (1.0, D.u0)):
+            fin = np.nonzero(np.isfinite(bound))[0]
+            W.append(sign * Cv[fin])
+            E.append(sign * shift[fin])
+            c.append(sign * bound[fin])
+        return (np.ascontiguousarray(np.vstack(W)), np.ascontiguousarray(np.vstack(E)),
+                np.concatenate(c))
+
+    def plan(self, d: np.ndarray, h: np.ndarray, w: np.ndarray,
+             offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, bool]:
+        """The unconstrained plan ``v`` of this step: ``(v, c1, ok)``.
+
+        ``d = [w; h]`` for a constant reference ``w`` (``(ny,)``); a weighted preview ``w``
+        uses ``K_pw w + K_ph h``.  ``c1`` is None with the explicit gain.  ``ok`` is False
+        for a failed or non-finite solve (a plan beyond ``1e154`` counts as one).
+        ``offset``: a known addition to the free response (``(N ny,)``) or None.
+        """
+        const = w.shape[0] == self.data.predictor.ny
+        if offset is not None:  # it enters as a change of the weighted reference
+            D = self.data
+            wp = (np.tile(w, D.n_top // w.shape[0]) if const else w) - offset[D.rows]
+            return self.plan(d, h, wp)
+        if self.gain is not None:  # explicit gain: c1 is not needed (cost: from the plan)
+            Kc, Kw, Kh = self.gain
+            v = Kc @ d if const else Kw @ w + Kh @ h
+            return v, None, math.isfinite(v.dot(v))
+        c1 = self.K_c1 @ d if const else self.K_pw @ w + self.K_ph @ h
+        v, info = dtrtrs(self.R, c1)
+        # v.v is finite iff every entry is
+        return v, c1, info == 0 and math.isfinite(v.dot(v))
+
+    def meets_limits(self, v: np.ndarray, h: np.ndarray,
+                     offset: np.ndarray | None = None) -> bool:
+        """True when the plan ``v`` (slacks zero) meets every limit of this step exactly.
+
+        ``u_{k-1}`` is read from ``h`` (it is part of the history); one stacked product.
+        ``offset``: the free response's known addition (it moves the output rows).
+        """
+        if not self.c.size:
+            return True
+        lhs = self.W @ v + self.E @ h
+        if offset is not None:
+            lhs += self._offset_rows(offset)
+        return bool((lhs <= self.c).all())
+
+    def _offset_rows(self, offset: np.ndarray) -> np.ndarray:
+        """The rows' change ``E_o offset`` for a known free-response addition."""
+        D = self.data
+        nv = D.nv
+        out = np.zeros(self.c.size)
+        n_box = int(np.isfinite(D.lb[:nv]).sum() + np.isfinite(D.ub[:nv]).sum())
+        at = n_box
+        m = D.m_hard
+        for sign, bound in ((-1.0, D.l0), (1.0, D.u0)):
+            fin = np.nonzero(np.isfinite(bound))[0]
+            rows = fin[fin >= m]
+            k = at + np.searchsorted(fin, rows)
+            out[k] = sign * offset[D.f_idx[rows - m]]
+            at += fin.size
+        return out
+
+    def gain_matrix(self, first_move: bool = False) -> np.ndarray:
+        """``K = R1^{-1} K_c1`` of the plan ``v = K d`` (new); ``first_move``: first rows."""
+        K = scipy.linalg.solve_triangular(self.R, self.K_c1)
+        return np.ascontiguousarray(K[: self.data.predictor.nu] if first_move else K)
