@@ -1,15 +1,14 @@
 """Where the time of one control step goes: ``perf_counter_ns`` around its parts, in the loop.
 
-Runs a scenario's closed loop with the controller's internal calls wrapped by timers
-(``MPC._unconstrained``, ``Problem.meets_limits``, ``Problem.step_vectors``,
-``Problem.first_move_bounds``, the backend's ``solve`` / ``solve_trusted``,
-``Problem.data_scale``, the optimality check ``refine``, ``Problem.violation``,
-``MPC._shifted``, ``Predictor.measure`` / ``push_input`` and ``MPC._solve`` as a whole),
-then prints the median of each part over the steps of each path (fast path, QP steps,
-unconstrained) next to the median whole step.  Each wrapper adds about 0.2 us to the
-step it is in; the rest of ``step`` (validation, copies, the ``StepInfo`` record) is the
-difference.  For scale it also times a hand-written minimal unconstrained step and the
-bare gain product ``K1 d``.
+Runs a scenario's closed loop with the controller's internal calls wrapped by timers (the
+layers of DESIGN.md: ``FastPath.plan`` / ``meets_limits``, ``StepWorkspace.fill`` /
+``data_scale`` / ``violation``, ``ProblemData.first_move_bounds``, the backend's
+``solve_trusted``, the optimality check ``refine``, ``MPC._shifted``, ``Predictor.measure``
+/ ``push_input``, ``MPC._plan_of`` and the SISO float route ``MPC._step1`` as wholes),
+then prints the median of each part over the steps of each path (unconstrained, fast,
+QP) next to the median whole step.  Each wrapper adds about 0.2 us to the step it is in;
+the rest of ``step`` (validation, copies, the record) is the difference.  For scale it
+also times a hand-written minimal unconstrained step and the bare gain product ``K1 d``.
 
     python benchmarks/profile_step.py                       # paper (unconstrained)
     python benchmarks/profile_step.py paper-limits daqp     # fast-path and QP steps
@@ -29,19 +28,19 @@ from ofmpc.bench import floor, runner, scenarios
 from ofmpc.plants import as_plant
 
 PARTS = (
-    ("mpc", "_unconstrained", "unconstrained plan: c1 = K_c1 d, dtrtrs, finite check"),
-    ("problem", "meets_limits", "fast-path test meets_limits(v)"),
-    ("problem", "step_vectors", "QP vectors step_vectors (g = K_g d, l, u)"),
+    ("mpc", "_step1", "SISO float route _step1 as a whole (shift, plan, test, commit)"),
+    ("fastpath", "plan", "unconstrained plan: c1 = K_c1 d, dtrtrs, finite check"),
+    ("fastpath", "meets_limits", "fast-path test meets_limits(v)"),
+    ("workspace", "fill", "QP vectors fill (g = K_g d, l, u)"),
     ("problem", "first_move_bounds", "recovery test first_move_bounds"),
-    ("qp", "solve", "backend solve (ofmpc wrapper around the solver)"),
     ("qp", "solve_trusted", "backend solve_trusted (the library's own vectors)"),
-    ("problem", "data_scale", "data scale of the QP (scaled solve or not)"),
+    ("workspace", "data_scale", "data scale of the QP (scaled solve or not)"),
     ("check", "refine", "optimality check refine (KKT on the active set)"),
-    ("problem", "violation", "verification violation(x)"),
+    ("workspace", "violation", "verification violation(x)"),
     ("mpc", "_shifted", "shifted plan (warm start)"),
     ("predictor", "measure", "history: measure y"),
     ("predictor", "push_input", "history: push u"),
-    ("mpc", "_solve", "_solve as a whole (the lines above but measure/push)"),
+    ("mpc", "_plan_of", "_plan_of as a whole (the plan: fast path or the QP ladder)"),
 )
 
 
@@ -49,7 +48,8 @@ def instrument(mpc: Any) -> dict[str, list[tuple[int, int]]]:
     """Wrap the parts of ``mpc``; records ``(step index, ns)`` per call."""
     rungs = getattr(mpc, "_rungs", None)
     owners = {"mpc": mpc, "problem": mpc.problem, "predictor": mpc.predictor, "qp": mpc.qp,
-              "check": rungs[0].check if rungs else None}
+              "fastpath": mpc.fastpath, "check": rungs[0].check if rungs else None,
+              "workspace": rungs[0].workspace if rungs else None}
     marks: dict[str, list[tuple[int, int]]] = {}
     clock = time.perf_counter_ns
     for owner, name, label in PARTS:
@@ -65,7 +65,18 @@ def instrument(mpc: Any) -> dict[str, list[tuple[int, int]]]:
             _s.append((mpc.k, clock() - t0))
             return out
 
-        setattr(obj, name, wrapped)
+        try:
+            object.__setattr__(obj, name, wrapped)  # ProblemData refuses setattr
+        except AttributeError:  # a class with __slots__ (StepWorkspace): wrap its method
+
+            def method(self: Any, *a: Any, _fn: Callable[..., Any] = getattr(type(obj), name),
+                       _s: list = store, **kw: Any) -> Any:
+                t0 = clock()
+                out = _fn(self, *a, **kw)
+                _s.append((mpc.k, clock() - t0))
+                return out
+
+            setattr(type(obj), name, method)
     return marks
 
 

@@ -85,10 +85,10 @@ def test_folded_step_vectors_equal_the_formed_ones():
         h = rng.normal(size=P.predictor.history_size)
         w = rng.normal(size=(8 * 2,)) if preview else rng.normal(size=2)
         d = np.concatenate([w if not preview else np.zeros(2), h])
-        u_prev = rng.normal(size=3)
+        u_prev = h[P.predictor.input_slice]  # fill reads u_{k-1} from the history
         o = rng.normal(size=9 * 2) if offset else None
         g, lo, hi = oracle.qp_vectors(P, h, w, u_prev, o)
-        ws.fill(d, h, w, u_prev, o)
+        ws.fill(d, h, w, o)
         np.testing.assert_allclose(ws.g, g, atol=1e-12)
         np.testing.assert_allclose(ws.l, lo, atol=1e-12)
         np.testing.assert_allclose(ws.u, hi, atol=1e-12)
@@ -136,7 +136,7 @@ def test_fast_path_test_agrees_with_the_verification():
         w = rng.normal(size=2)
         v = rng.normal(size=P.nv) * 0.1
         o = rng.normal(size=8 * 2) * 0.3 if k % 2 else None
-        ws.fill(np.concatenate([w, h]), h, w, h[P.predictor.input_slice], o)
+        ws.fill(np.concatenate([w, h]), h, w, o)
         z = np.concatenate([v, np.zeros(P.ns)])
         expected = ws.violation(z, 0.0) == 0.0
         assert fp.meets_limits(v, h, o) == expected

@@ -84,7 +84,7 @@ class QPSteps:
         status, solve_time, point = Status.ERROR, 0.0, np.zeros(0)
         for rung in self._rungs:
             D, ws = rung.data, rung.workspace
-            ws.fill(dn, hn, w, u_prev, offset)
+            ws.fill(dn, hn, w, offset)
             if out is not None:
                 ws.recovering(out, lo, hi)
             for backend in rung.backends:

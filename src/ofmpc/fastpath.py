@@ -129,7 +129,8 @@ class FastPath:
         """
         if not self.c.size:
             return True
-        lhs = self.W @ v + self.E @ h
+        lhs = self.W.dot(v)
+        lhs += self.E.dot(h)
         if offset is not None:
             lhs += self._offset_rows(offset)
         return bool((lhs <= self.c).all())

@@ -86,6 +86,8 @@ class ProblemData:
     box_scale: float
     lim1: tuple[float, float, float, float] | None
     has_constraints: bool
+    Z2: np.ndarray
+    lu0: np.ndarray
     checks_hard: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     checks_all: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -171,6 +173,13 @@ class ProblemData:
                                      or np.isfinite(self.ub[:nv]).any())),
         ):
             set_(self, name, value)
+        # the row bounds of a step, [l; u] = [l0; u0] - Z2 h: the hard rows move with
+        # u_{k-1} (a part of h), the output rows with f = M h (StepWorkspace.fill)
+        Z = np.zeros((self.C.shape[0], P.history_size))
+        Z[: self.m_hard, P.input_slice] = self.row_O
+        Z[self.m_hard :] = self.M_soft
+        set_(self, "Z2", np.ascontiguousarray(np.vstack([Z, Z])))
+        set_(self, "lu0", np.concatenate([self.l0, self.u0]))
         set_(self, "checks_hard", self._verification_rows(self.m_hard))
         set_(self, "checks_all", self._verification_rows(self.C.shape[0]))
 
@@ -310,14 +319,14 @@ class StepWorkspace:
                                                    else data.checks_hard)[1].size)])
                    for soft in (False, True)}
 
-    def fill(self, d: np.ndarray, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray,
+    def fill(self, d: np.ndarray, h: np.ndarray, w: np.ndarray,
              offset: np.ndarray | None = None) -> None:
-        """Fill this step's ``g``, ``l``, ``u`` from its data ``d = [w; h]`` and ``u_{k-1}``.
+        """Fill this step's ``g``, ``l``, ``u`` from its data ``d = [w; h]``.
 
-        ``g_v = K_g d`` (a weighted preview ``w``: ``K_gw w + K_gh h``); the hard rows'
-        bounds move by ``-O u_{k-1}``, the output rows' by ``-M_r h``.  ``offset``: a
-        known addition to the free response, ``(N ny,)`` (a measured disturbance's
-        preview), or None.
+        ``g_v = K_g d`` (a weighted preview ``w``: ``K_gw w + K_gh h``); the row bounds are
+        ``[l0; u0] - Z2 h``: the hard rows move by ``-O u_{k-1}`` (``u_{k-1}`` is read from
+        its slot of ``h``), the output rows by ``-M_r h``.  ``offset``: a known addition
+        to the free response, ``(N ny,)`` (a measured disturbance's preview), or None.
         """
         D = self.data
         gv = self.g[: D.nv]
@@ -328,17 +337,14 @@ class StepWorkspace:
             gv += D.K_gh @ h
         if offset is not None:
             gv += D.QyG_T @ (D.Qy_bar @ offset[D.rows])
-        m = D.m_hard
-        if m:
-            shift = D.row_O @ u_prev
-            np.subtract(D.l0[:m], shift, out=self.l[:m])
-            np.subtract(D.u0[:m], shift, out=self.u[:m])
-        if D.f_idx.size:
-            fy = D.M_soft @ h
-            if offset is not None:
-                fy += offset[D.f_idx]
-            np.subtract(D.l0[m:], fy, out=self.l[m:])
-            np.subtract(D.u0[m:], fy, out=self.u[m:])
+        if self.lu.size:
+            # one product: u_{k-1} is a part of h (the controller passes h's own)
+            np.subtract(D.lu0, D.Z2.dot(h), out=self.lu)
+            if offset is not None and D.f_idx.size:
+                m = D.m_hard
+                fo = offset[D.f_idx]
+                self.l[m:] -= fo
+                self.u[m:] -= fo
 
     def recovering(self, out: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         """Let the inputs ``out`` recover while the others are optimised.
