@@ -68,8 +68,9 @@ def instrument(mpc: Any) -> dict[str, list[tuple[int, int]]]:
         try:
             object.__setattr__(obj, name, wrapped)  # ProblemData refuses setattr
         except AttributeError:  # a class with __slots__ (StepWorkspace): wrap its method
+            unbound = getattr(type(obj), name)
 
-            def method(self: Any, *a: Any, _fn: Callable[..., Any] = getattr(type(obj), name),
+            def method(self: Any, *a: Any, _fn: Callable[..., Any] = unbound,
                        _s: list = store, **kw: Any) -> Any:
                 t0 = clock()
                 out = _fn(self, *a, **kw)
