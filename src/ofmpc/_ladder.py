@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from .problem import bounds1
 from .solvers import Backend, Solution, Status
 
 if TYPE_CHECKING:
@@ -62,6 +63,10 @@ class QPSteps:
     def _limited(self, dn, hn, w, u_prev, time_limit, t0, offset=None) -> Outcome:
         """The plan of a step whose unconstrained plan misses a limit (module docstring)."""
         P = self.problem
+        if P.lim1 is not None:  # one input: the bounds on floats; arrays only to recover
+            lo1, hi1 = bounds1(float(u_prev[0]), *P.lim1)
+            if not lo1 > hi1:  # (project then uses the same floats)
+                return self._qp(dn, hn, w, u_prev, lo1, hi1, time_limit, t0, None, offset)
         lo, hi = P.first_move_bounds(u_prev)
         out = lo > hi
         if out.any():

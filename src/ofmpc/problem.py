@@ -283,17 +283,22 @@ class ProblemData:
         return np.where(cross, np.where(lo > 0, hi, lo), du) if cross.any() else du
 
 
+def bounds1(up: float, dmin: float, dmax: float, umin: float,
+            umax: float) -> tuple[float, float]:
+    """:meth:`ProblemData.first_move_bounds` of one input, on floats (same steps, same rounding)."""
+    lo = max(dmin, umin - up)
+    hi = min(dmax, umax - up)
+    if lo > hi and lo - hi <= 1e-12 * max(1.0, abs(up)):  # beyond the range by rounding: at it
+        lo = hi = dmin if dmin > hi else min(dmax, lo)
+    return lo, hi
+
+
 def project1(du0: float, up: float, dmin: float, dmax: float, umin: float,
              umax: float) -> float:
     """:meth:`ProblemData.project` of one input, on floats (same steps, same rounding)."""
-    lo = max(dmin, umin - up)
-    hi = min(dmax, umax - up)
-    if lo > hi:
-        if lo - hi <= 1e-12 * max(1.0, abs(up)):  # beyond the range by rounding: at it
-            mid = dmin if dmin > hi else min(dmax, lo)
-            lo = hi = mid
-        else:  # beyond its range: the recovery move at the rate limit
-            return hi if lo > 0 else lo
+    lo, hi = bounds1(up, dmin, dmax, umin, umax)
+    if lo > hi:  # beyond its range: the recovery move at the rate limit
+        return hi if lo > 0 else lo
     return min(max(du0, lo), hi)
 
 
@@ -304,16 +309,17 @@ class StepWorkspace:
     backends read them, the optimality check reads ``l`` and ``u`` together).
     """
 
-    __slots__ = ("data", "g", "l", "u", "lu", "_lu_finite", "_c")
+    __slots__ = ("data", "g", "l", "u", "lu", "_buf", "_finite", "_c")
 
     def __init__(self, data: ProblemData) -> None:
         self.data = data
         nz, m = data.nz, data.C.shape[0]
         buf = np.concatenate([data.g0, data.l0, data.u0])
+        self._buf = buf
         self.g, self.lu = buf[:nz], buf[nz:]
         self.l, self.u = self.lu[:m], self.lu[m:]
-        # the finite row bounds sit at fixed indices of [l; u] (data_scale)
-        self._lu_finite = np.flatnonzero(np.isfinite(self.lu))
+        # g and the finite row bounds: their indices in [g; l; u] are fixed (data_scale)
+        self._finite = np.flatnonzero(np.isfinite(buf))
         self._c = {soft: np.concatenate([data.checks_all[3] if soft else data.checks_hard[3],
                                          np.zeros((data.checks_all if soft
                                                    else data.checks_hard)[1].size)])
@@ -366,10 +372,8 @@ class StepWorkspace:
 
     def data_scale(self) -> float:
         """The largest magnitude among this step's ``g`` and finite bounds."""
-        size = max(float(np.abs(self.g).max(initial=0.0)), self.data.box_scale)
-        if self._lu_finite.size:
-            size = max(size, float(np.abs(self.lu.take(self._lu_finite)).max()))
-        return size
+        inner = np.abs(self._buf.take(self._finite)).max(initial=0.0)
+        return max(float(inner), self.data.box_scale)
 
     def violation(self, z: np.ndarray, tol: float = 0.0, soft: bool = True) -> float:
         """Largest violation of this step's limits by ``z`` beyond ``tol``.
