@@ -144,7 +144,7 @@ class _Boom(Backend):
     def _setup(self, qp):
         self.n = qp.n
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         raise RuntimeError("boom: the solver crashed")
 
 
@@ -180,7 +180,7 @@ class _Unsolved(Backend):
     def _setup(self, qp):
         self.n = qp.n
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         return Solution(x=np.full(self.n, np.nan), status=Status.ERROR, raw_status="no")
 
 

@@ -34,7 +34,7 @@ class NoSolve(Backend):
     def _setup(self, qp):
         pass
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         raise AssertionError("review() must not solve")
 
 

@@ -485,7 +485,7 @@ class Injecting(Backend):
     def inject(self, fault: str) -> None:
         self.pending = fault
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):  # noqa: E741
         self.calls += 1
         fault, self.pending = self.pending, None
         warm = warm_start if self.inner.supports_warm_start else None

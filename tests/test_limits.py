@@ -227,7 +227,7 @@ class Ignoring(Backend):
             )
         )
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         return self.inner.solve(g)
 
 
@@ -242,7 +242,7 @@ class Failing(Backend):
         self.inner.setup(qp)
         self.calls = 0
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         self.calls += 1
         sol = self.inner.solve(g, l, u, lb, ub, warm_start=warm_start)
         if self.calls % self.options["period"]:

@@ -163,7 +163,7 @@ class Suboptimal(Backend):
         self.inner = get_backend("daqp")
         self.inner.setup(qp)
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         sol = self.inner.solve(g, l, u, lb, ub)
         return type(sol)(x=0.5 * sol.x, status=sol.status, raw_status=sol.raw_status)
 

@@ -36,6 +36,28 @@ def test_qr_backend_from_hessian_only_matches():
     np.testing.assert_allclose(be.solve(g).x, np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-10)
 
 
+def test_qr_backend_with_factor_solves_from_g_as_the_paper_route():
+    # set up with A: solve(g) from g = -A^T b alone, coefficients + back substitution
+    # (eq. (31)) the paper's route; both equal a plain lstsq
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(11, 5))
+    b = rng.normal(size=11)
+    be = get_backend("qr")
+    be.setup(unconstrained_qp(A.T @ A, -A.T @ b, A=A))
+    ref = np.linalg.lstsq(A, b, rcond=None)[0]
+    sol = be.solve(-A.T @ b)
+    np.testing.assert_allclose(sol.x, ref, rtol=1e-10, atol=1e-12)
+    r = A @ ref - b
+    assert sol.objective == pytest.approx(0.5 * float(r @ r)
+                                          - 0.5 * float(b @ b), rel=1e-10)
+    z, info = be.back_substitute(be.coefficients(b))
+    assert info == 0
+    np.testing.assert_allclose(z, ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(be.R.T @ be.R, A.T @ A, rtol=1e-12, atol=1e-12)
+    with pytest.raises(TypeError):
+        be.solve(-A.T @ b, b=b)  # the QR-only right-hand side left the QP interface
+
+
 def test_qr_rank_deficient_is_rejected():
     A = np.zeros((4, 2))
     A[:, 0] = 1.0

@@ -127,7 +127,7 @@ class Suboptimal(Backend):
         self.inner = get_backend(self.options["inner"])
         self.inner.setup(qp)
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         sol = self.inner.solve(g, l, u, lb, ub)
         keep = self.options["duals"]
         return Solution(x=0.5 * sol.x, status=Status.OPTIMAL, raw_status="planted",
@@ -144,7 +144,7 @@ class FalselyInfeasible(Backend):
         self.inner = get_backend(self.options["inner"])
         self.inner.setup(qp)
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit):
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit):
         sol = self.inner.solve(g, l, u, lb, ub)
         kind = self.options["certificate"]
         y, yb = {"none": (None, None), "duals": (sol.y_rows, sol.y_box),

@@ -114,7 +114,7 @@ class DropsRows(_Wrapper):
         slack = (lb == 0) & (ub == np.inf)
         return np.where(slack, lb, -np.inf), np.full_like(ub, np.inf)
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         lb, ub = self._box(lb, ub)
         k = self._keep
         return self.inner.solve(g, l[k], u[k], lb, ub, warm_start=warm_start)
@@ -128,7 +128,7 @@ class DoubledHessian(_Wrapper):
     def _setup(self, qp: QPData) -> None:
         self.inner.setup(QPData(H=2 * qp.H, g=qp.g, C=qp.C, l=qp.l, u=qp.u, lb=qp.lb, ub=qp.ub))
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         return self.inner.solve(g, l, u, lb, ub, warm_start=warm_start)
 
 
@@ -145,7 +145,7 @@ class TrustsWarmStart(_Wrapper):
     def _setup(self, qp: QPData) -> None:
         self.inner.setup(qp)
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         if warm_start is not None:
             return Solution(
                 x=np.array(warm_start, dtype=float),

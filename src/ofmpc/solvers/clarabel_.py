@@ -147,7 +147,7 @@ class ClarabelBackend(Backend):
             return "an equality row (l = u at set-up) got l < u; set up again"
         return ""
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
         why = step_data_error(self._n, self._m, g, l, u, lb, ub)
         if not why:

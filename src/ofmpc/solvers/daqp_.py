@@ -127,7 +127,7 @@ class DAQPBackend(Backend):
         self._bl[:n] = lb
         self._bl[n:] = l
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
         why = step_data_error(self._n, self._m, g, l, u, lb, ub)
         if why:

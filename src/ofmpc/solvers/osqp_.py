@@ -159,7 +159,7 @@ class OSQPBackend(Backend):
                         "set up again")
         return ""
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
         why = step_data_error(self._n, self._m, g, l, u, lb, ub) or self._pattern_error(
             l, u, lb, ub)

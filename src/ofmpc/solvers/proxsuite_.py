@@ -115,7 +115,7 @@ class ProxSuiteBackend(Backend):
                     **(box if self._box else {}))
         self._solver = solver  # no solve here: see the module docstring
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
         why = step_data_error(self._n, self._m, g, l, u, lb, ub)
         if not why and not self._box and (np.isfinite(lb).any() or np.isfinite(ub).any()):

@@ -193,7 +193,7 @@ class QPSolversBackend(Backend):
             y_box[box_lo] -= z[k + j + kb:]
         return y_rows, y_box
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:  # noqa: E741
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
         t0 = time.perf_counter()
         why = step_data_error(self._n, self._m, g, l, u, lb, ub)
         if not why and warm_start is not None and np.shape(warm_start) != (self._n,):

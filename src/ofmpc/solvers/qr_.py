@@ -3,7 +3,10 @@
 Eq. (30)-(31): the least-squares system ``A z = b`` with ``A = [Qy G; Qu]`` is
 factorised once, ``A = Q R``; per step only ``c1 = Q1^T b`` and the triangular solve
 ``R1 z = c1`` remain.  The optimal cost is the squared norm of the loss vector,
-``J = c2^T c2 = ||b||^2 - ||c1||^2``.
+``J = c2^T c2 = ||b||^2 - ||c1||^2``.  The controller takes that route itself
+(:meth:`QRBackend.coefficients`, :meth:`QRBackend.back_substitute` on the factor
+:attr:`QRBackend.R`); :meth:`~ofmpc.solvers.Backend.solve` works from the linear term
+``g = -A^T b`` as every backend does, by two triangular solves ``R^T R z = -g``.
 
 This backend solves the *unconstrained* problem only (``handles_constraints`` is
 False); with limits present the controller uses it as the fast path and hands the
@@ -61,7 +64,7 @@ class QRBackend(Backend):
     def coefficients(self, b: np.ndarray) -> np.ndarray:
         """``c1 = Q1^T b`` of eq. (31)."""
         if self.Q1 is None:
-            raise IllPosedProblemError("qr: set up from H alone; pass g instead of b")
+            raise IllPosedProblemError("qr: set up from H alone (no factor A): no Q1 to apply")
         return self.Q1 @ b
 
     def back_substitute(self, c1: np.ndarray) -> tuple[np.ndarray, int]:
@@ -69,22 +72,21 @@ class QRBackend(Backend):
         z, info = dtrtrs(self.R, c1, lower=0, trans=0, unitdiag=0, overwrite_b=0)
         return z, int(info)
 
-    def _solve(self, g, l, u, lb, ub, b, warm_start, time_limit) -> Solution:
+    def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
+        """The unconstrained optimum from ``g``: ``R^T R z = -g``, two triangular solves.
+
+        With ``g = -A^T b`` this is the least-squares plan of eq. (31) (``R^T c1 = A^T b``
+        gives ``c1 = Q1^T b`` for a full-rank ``A``); the controller's own step uses the
+        folded ``c1`` and :meth:`back_substitute` instead.
+        """
         t0 = time.perf_counter()
-        if b is not None and self.Q1 is not None:
-            c1 = self.Q1 @ b
-            z, info = dtrtrs(self.R, c1, lower=0)
-            cost = float(b @ b - c1 @ c1)
-            objective = 0.5 * (max(cost, 0.0) - float(b @ b))
-        else:
-            # R^T R z = -g: two triangular solves.
-            y, info1 = dtrtrs(self.R, -g, lower=0, trans=1)
-            z, info = dtrtrs(self.R, y, lower=0)
-            info = info or info1
-            objective = float(0.5 * z @ (self.qp.H @ z) + g @ z) if self.qp else float("nan")
+        y, info1 = dtrtrs(self.R, -np.asarray(g, dtype=float), lower=0, trans=1)
+        z, info = dtrtrs(self.R, y, lower=0)
+        info = info or info1
         t = time.perf_counter() - t0
         if info != 0 or not np.all(np.isfinite(z)):
             return self._failed(Status.ERROR, f"dtrtrs info={info}", t)
+        objective = float(0.5 * z @ (self.qp.H @ z) + g @ z) if self.qp else float("nan")
         data = self._data((g, l, u, lb, ub))
         return Solution(x=z, status=Status.OPTIMAL, raw_status="solved", iterations=0,
                         objective=objective, solve_time=t, data=data)
