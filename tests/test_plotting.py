@@ -125,6 +125,30 @@ def test_plot_step_positional_and_before_any_step(paper_model):
     _close(fig)
 
 
+@pytest.mark.parametrize("layout", ["public", "private"])
+def test_plot_step_reads_the_predictor_of_either_step_record_layout(paper_model, layout):
+    """StepInfo with a public predictor and form (the rebuilt core) or, before it, only a
+    private problem holding the predictor: the same positional plan and history past."""
+    from types import SimpleNamespace
+
+    mpc = ofmpc.MPC(paper_model, N=6, form="positional")
+    ofmpc.simulate(mpc, paper_model, 5, reference=1.0)
+    last = mpc.last
+    fields = {name: getattr(last, name) for name in
+              ("k", "u", "du", "plan", "y_pred", "history", "reference", "cost", "path")}
+    if layout == "public":
+        record = SimpleNamespace(**fields, predictor=mpc.predictor, form="positional")
+    else:
+        record = SimpleNamespace(**fields, _problem=SimpleNamespace(predictor=mpc.predictor))
+    fig = plotting.plot_step(record)
+    plan = _lines(fig.axes[1])["u(t) plan"]
+    np.testing.assert_allclose(plan.get_ydata()[:6], last.plan[:, 0])  # positional: u itself
+    y_hist = mpc.predictor.split_history(np.asarray(last.history))[0]
+    measured = _lines(fig.axes[0])["y(t) measured"].get_ydata()
+    np.testing.assert_allclose(measured, np.asarray(y_hist).ravel()[::-1])  # the model's past
+    _close(fig)
+
+
 def test_to_pandas_names_channels(mimo_model):
     pd = pytest.importorskip("pandas")
     traj = ofmpc.simulate(ofmpc.MPC(mimo_model, N=5), mimo_model, 12, reference=[1.0, 0.5])
