@@ -16,6 +16,12 @@ import sys
 from typing import Any
 
 from ..exceptions import ConfigurationError
+from .options import (  # noqa: F401  (parse_value, parse_settings: part of this module's API)
+    backends,
+    blas_threads,
+    parse_settings,
+    parse_value,
+)
 
 EPILOG = """\
 examples:
@@ -36,54 +42,6 @@ settings: KEY=VALUE[,KEY=VALUE...] is one variant (repeat --settings for several
   time_limit go to ofmpc.MPC, the others to the solver; 'osqp.eps_abs=1e-6' applies to
   the osqp backend only.
 """
-
-
-def parse_value(text: str) -> Any:
-    """The Python value of one ``--settings`` value.
-
-    ``true``/``yes``/``on`` and ``false``/``no``/``off`` become booleans, ``none``/``null``
-    becomes None (all case-insensitive), then an int or a float is tried; anything else is
-    kept as the stripped text.
-    """
-    low = text.strip().lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    if low in ("none", "null"):
-        return None
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text.strip()
-
-
-def parse_settings(items: list[str] | None) -> list[dict[str, Any]]:
-    """``["a=1,b=x", "default"]`` -> ``[{"a": 1, "b": "x"}, {}]``."""
-    if not items:
-        return [{}]
-    variants = []
-    for item in items:
-        settings: dict[str, Any] = {}
-        if item.strip().lower() not in ("", "default"):
-            for part in item.split(","):
-                key, eq, value = part.partition("=")
-                if not eq or not key.strip():
-                    raise ConfigurationError(
-                        f"--settings: expected KEY=VALUE[,KEY=VALUE...], found {item!r}"
-                    )
-                settings[key.strip()] = parse_value(value)
-        if settings not in variants:
-            variants.append(settings)
-    return variants
-
-
-def _split_list(items: list[str] | None) -> list[str] | None:
-    if not items:
-        return None
-    return [x.strip() for item in items for x in item.split(",") if x.strip()]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -227,8 +185,8 @@ def qp_main(args: argparse.Namespace) -> int:
     from . import qp
 
     try:
-        with _blas_threads(args.threads):
-            outcomes = qp.run_qp_set(args.dir, _backends(args.backend), args.repeats,
+        with blas_threads(args.threads):
+            outcomes = qp.run_qp_set(args.dir, backends(args.backend), args.repeats,
                                      ACCURACY if args.accuracy is None else args.accuracy)
     except ConfigurationError as exc:
         print(f"ofmpc bench qp: {exc}", file=sys.stderr)
@@ -239,31 +197,6 @@ def qp_main(args: argparse.Namespace) -> int:
             json.dump([dataclasses.asdict(o) for o in outcomes], fh, indent=1)
         print(f"record: {args.json}")
     return 1 if any(o.verdict == "wrong" for o in outcomes) else 0
-
-
-def _blas_threads(threads: int) -> Any:
-    import contextlib
-
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=threads)
-
-
-def _backends(items: list[str] | None) -> list[str] | None:
-    from ..solvers import available_backends
-
-    names = _split_list(items)
-    if names is None:
-        return None
-    out: list[str] = []
-    for name in names:
-        add = available_backends(include_qpsolvers=True) if name.lower() == "all" else [name]
-        out += [n for n in add if n not in out]
-    if not out:
-        raise ConfigurationError("--backend: no backend named")
-    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -320,7 +253,7 @@ def main(args: argparse.Namespace) -> int:
         )
         results = run(
             scenarios,
-            _backends(args.backend),
+            backends(args.backend),
             variants,
             cfg,
             threads=args.threads,
