@@ -396,7 +396,8 @@ def test_missing_peer_package_is_a_skipped_row(tmp_path):
 
 def test_the_table_has_qp_step_p99_beside_the_bare_solver_s():
     """Issue 11: the worst case of a QP step against the bare solver's, per row."""
-    from ofmpc.bench.report import COLUMNS, _step_core_targets
+    from ofmpc.bench.report import COLUMNS
+    from ofmpc.bench.targets import _step_core_targets
 
     names = [c for c, _ in COLUMNS]
     assert names.index("qp p99") < names.index("bare p99") < names.index("p99 x")

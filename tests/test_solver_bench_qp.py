@@ -73,6 +73,32 @@ def test_command_prints_the_table_and_writes_the_record(tmp_path, capsys) -> Non
             assert by[problem, name]["verdict"] == "correct", by[problem, name]
 
 
+@needs
+def test_table_gives_median_p99_and_max_of_the_solve_times(tmp_path, capsys) -> None:
+    """The p99 and max columns, recomputed from the recorded solve times of each answer."""
+    out = tmp_path / "qp.json"
+    assert main(["bench", "qp", str(QP_SET), "--backend", "daqp", "--repeats", "3",
+                 "--json", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "solve ms    p99 ms    max ms" in lines[0]
+    (row,) = [line.split() for line in lines[2:] if line.startswith("daqp ")]
+    records = [r for r in json.loads(out.read_text()) if r["verdict"] == "correct"]
+    times = sorted(t for r in records for t in r["times"])
+    assert len(times) == 3 * len(records)
+    # linear interpolation between closest ranks, by hand
+    pos = 0.99 * (len(times) - 1)
+    lo = int(pos)
+    p99 = times[lo] + (times[min(lo + 1, len(times) - 1)] - times[lo]) * (pos - lo)
+    medians = sorted(sorted(r["times"])[1] for r in records)  # the median of 3 repeats
+    mid = len(medians) // 2
+    median = medians[mid] if len(medians) % 2 else 0.5 * (medians[mid - 1] + medians[mid])
+    solve_ms, p99_ms, max_ms = (float(x) for x in row[6:9])
+    assert solve_ms == pytest.approx(median * 1e3, abs=5e-4)
+    assert p99_ms == pytest.approx(p99 * 1e3, abs=5e-4)
+    assert max_ms == pytest.approx(times[-1] * 1e3, abs=5e-4)
+    assert median <= p99 <= times[-1]
+
+
 def test_no_optimal_answer_on_the_set_fails_is_optimal() -> None:
     """Every installed backend at its defaults: OPTIMAL implies the layer's accuracy."""
     outcomes = run_qp_set(QP_SET, repeats=1)

@@ -157,7 +157,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def _add_view(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wide", action="store_true",
-                   help="all columns: floors, percentiles (about 160 characters wide)")
+                   help="all columns: floors, percentiles (about 190 characters wide)")
     p.add_argument("--targets", action="store_true",
                    help="also check the internal performance targets of issues 4 and 11")
 

@@ -23,9 +23,10 @@ judgement is the layer's own, by residuals, never the solver's status alone
 
 Backends run with their default options (``verify`` included).
 
-The median solve time is over the problems a backend answered correctly.  ``dJ`` is the
-largest objective difference from the best correct answer on the same problem, relative
-to ``max(1, |J|)``.
+The median solve time is over the problems a backend answered correctly (each problem's
+median over its repeats); ``p99`` and ``max`` are over every timed solve of those
+answers.  ``dJ`` is the largest objective difference from the best correct answer on the
+same problem, relative to ``max(1, |J|)``.
 """
 
 from __future__ import annotations
@@ -139,7 +140,7 @@ def run_qp_set(folder: str | Path, backends: list[str] | None = None, repeats: i
 
 
 def summary(outcomes: list[QPOutcome]) -> list[dict[str, Any]]:
-    """One row per backend: counts of each verdict, median times, worst dJ."""
+    """One row per backend: counts of each verdict, median (p99, max) times, worst dJ."""
     best: dict[str, float] = {}
     for o in outcomes:
         if o.verdict == "correct" and math.isfinite(o.objective):
@@ -158,6 +159,9 @@ def summary(outcomes: list[QPOutcome]) -> list[dict[str, Any]]:
             "caught": sum(o.verdict == "caught" for o in mine),
             "failure": sum(o.verdict == "failure" for o in mine),
             "solve_ms": _median([o.solve_time for o in good]) * 1e3,
+            # the tail over every timed solve of the correct answers (repeats included)
+            "solve_p99_ms": _percentile([t for o in good for t in o.times], 99.0) * 1e3,
+            "solve_max_ms": max((t for o in good for t in o.times), default=math.nan) * 1e3,
             "setup_ms": _median([o.setup_time for o in good]) * 1e3,
             "dJ": max(dJ, default=math.nan),
         })
@@ -169,15 +173,21 @@ def _median(values: list[float]) -> float:
     return statistics.median(values) if values else math.nan
 
 
+def _percentile(values: list[float], q: float) -> float:
+    values = [v for v in values if math.isfinite(v)]
+    return float(np.percentile(values, q)) if values else math.nan
+
+
 def table(outcomes: list[QPOutcome], details: bool = False) -> str:
     """The per-backend table (and, with ``details``, every non-correct answer)."""
     head = (f"{'backend':<20} {'problems':>8} {'correct':>8} {'opt-but-wrong':>13} "
-            f"{'(caught)':>8} {'honest fail':>11} {'solve ms':>9} {'setup ms':>9} "
-            f"{'max dJ':>8}")
+            f"{'(caught)':>8} {'honest fail':>11} {'solve ms':>9} {'p99 ms':>9} "
+            f"{'max ms':>9} {'setup ms':>9} {'max dJ':>8}")
     lines = [head, "-" * len(head)]
     for r in summary(outcomes):
         lines.append(f"{r['backend']:<20} {r['problems']:>8} {r['correct']:>8} {r['wrong']:>13} "
                      f"{r['caught']:>8} {r['failure']:>11} {r['solve_ms']:>9.3f} "
+                     f"{r['solve_p99_ms']:>9.3f} {r['solve_max_ms']:>9.3f} "
                      f"{r['setup_ms']:>9.3f} {r['dJ']:>8.1e}")
     if details:
         lines.append("")

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .report import backend_label
+from .cells import backend_label
 
 MAX_DEV = 1e-4
 MAX_VIOLATION = 1e-6

@@ -37,6 +37,8 @@ def finish(row: RowResult, cfg: RunConfig) -> dict[str, Any]:
         if row.solve_s:
             solve_ns = np.round(np.concatenate(row.solve_s) * 1e9).astype(np.int64)
             out["samples"]["solve_ns"] = solve_ns.tolist()
+        if row.paths:  # which samples are QP steps (the qp_step_us statistics)
+            out["samples"]["qp_step"] = _solver_steps(np.concatenate(row.paths)).tolist()
     return out
 
 
@@ -57,7 +59,7 @@ def _timing(row: RowResult) -> dict[str, Any]:
 def _paths(row: RowResult, step_us: np.ndarray) -> dict[str, Any]:
     solve_us = np.concatenate(row.solve_s) * 1e6
     paths = np.concatenate(row.paths)
-    solver = np.isin(paths, ("qp", "fallback"))
+    solver = _solver_steps(paths)
     iters = np.concatenate(row.iterations)[solver]
     names, counts = np.unique(paths, return_counts=True)
     return {
@@ -67,13 +69,19 @@ def _paths(row: RowResult, step_us: np.ndarray) -> dict[str, Any]:
         "qp_step_us": summary(step_us[solver]),
         "qp_solve_us": summary(solve_us[solver]),
         "fast_step_us": summary(step_us[np.isin(paths, ("fast", "unconstrained"))]),
-        "iterations": {"median": float(np.median(iters)), "max": int(iters.max())}
+        "iterations": {"median": float(np.median(iters)),
+                       "p99": float(np.percentile(iters, 99.0)), "max": int(iters.max())}
         if iters.size
         else None,
         "paths": {str(n): float(c) / paths.size for n, c in zip(names, counts, strict=True)},
         "solver_share": float(solver.mean()),
         "nonoptimal_steps": int(np.sum(np.concatenate(row.statuses) != "optimal")),
     }
+
+
+def _solver_steps(paths: np.ndarray) -> np.ndarray:
+    """Which steps called the QP solver (paths ``qp`` and ``fallback``)."""
+    return np.isin(paths, ("qp", "fallback"))
 
 
 def _quality(row: RowResult) -> dict[str, Any]:
