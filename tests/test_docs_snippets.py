@@ -158,7 +158,9 @@ def test_docs_build_without_warnings(tmp_path):
     assert (tmp_path / "html" / "auto_examples" / "index.html").exists()
 
 
-OWNED_DOCUMENTED = ("models.py", "plotting.py", "signals.py", "simulation.py", "trajectory.py")
+OWNED_DOCUMENTED = ("models.py", "plotting/__init__.py", "plotting/step.py",
+                    "plotting/trajectory.py", "plotting/_common.py", "signals.py",
+                    "simulation.py", "trajectory.py")
 
 
 @pytest.mark.parametrize("name", OWNED_DOCUMENTED)
@@ -192,6 +194,7 @@ def test_docstring_examples_run(name, scratch):
     import doctest
     import importlib
 
-    module = importlib.import_module(f"ofmpc.{name[:-3]}")
+    dotted = name[:-3].replace("/__init__", "").replace("/", ".")
+    module = importlib.import_module(f"ofmpc.{dotted}")
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0
