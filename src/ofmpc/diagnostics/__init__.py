@@ -27,7 +27,9 @@ The package never imports the controller: it reads what a controller exposes
 """
 
 from .checks import review
+from .context import Outcome
 from .findings import SEVERITIES, Finding, Review
 from .loop import closed_loop_matrices, dead_times
 
-__all__ = ["SEVERITIES", "Finding", "Review", "closed_loop_matrices", "dead_times", "review"]
+__all__ = ["SEVERITIES", "Finding", "Outcome", "Review", "closed_loop_matrices", "dead_times",
+           "review"]
