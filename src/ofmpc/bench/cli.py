@@ -53,6 +53,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_run_options(p)
+    p.set_defaults(func=main)
+    sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
+    _add_report(sub)
+    _add_qp(sub)
+    return p  # type: ignore[no-any-return]
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``ofmpc bench`` itself: what to run, how long, what to write."""
     p.add_argument(
         "--suite",
         choices=["quick", "full"],
@@ -99,6 +109,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--settings", action="append", metavar="K=V[,K=V]", help="one settings variant; repeatable"
     )
     p.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1)")
+    _add_outputs(p)
+
+
+def _add_outputs(p: argparse.ArgumentParser) -> None:
+    """The options of ``ofmpc bench`` that say what to write and show."""
     p.add_argument("--json", metavar="FILE", help="write the full record (JSON)")
     p.add_argument("--csv", metavar="FILE", help="write the rows (CSV)")
     p.add_argument("--plot", metavar="FILE", help="write time distributions + scaling (PNG)")
@@ -122,8 +137,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     prog.add_argument("--no-progress", action="store_false", dest="progress")
     _add_view(p)
     p.add_argument("--list", action="store_true", help="list scenarios and backends, then exit")
-    p.set_defaults(func=main)
-    sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
+
+
+def _add_report(sub: Any) -> None:
+    """``ofmpc bench report FILE``: re-render a saved record."""
     rep = sub.add_parser("report", help="re-render a saved JSON record")
     rep.add_argument("file", help="JSON written by ofmpc bench --json")
     rep.add_argument("--plot", metavar="FILE", help="write the figure (PNG)")
@@ -135,6 +152,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--no-samples", action="store_true", help="with --json: leave the per-step samples out"
     )
     rep.set_defaults(func=report_main)
+
+
+def _add_qp(sub: Any) -> None:
+    """``ofmpc bench qp DIR``: every backend on a folder of QPs."""
     qp = sub.add_parser(
         "qp",
         help="time and judge every backend on a folder of QPs (qpsolvers npz layout)",
@@ -152,7 +173,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     qp.add_argument("--details", action="store_true", help="list every answer not correct")
     qp.add_argument("--json", metavar="FILE", help="write every outcome (JSON)")
     qp.set_defaults(func=qp_main)
-    return p  # type: ignore[no-any-return]
 
 
 def _add_view(p: argparse.ArgumentParser) -> None:

@@ -74,18 +74,7 @@ def run(
     variants = variants or [{}]
     threads = check_threads(threads)
     rows = runner.rows_for(scenarios, backends, variants)
-    peer_jobs = []
-    if peers is not None:
-        from .peers import load_peers, peer_rows
-        from .problem import ProblemScenario
-
-        if any(isinstance(s, ProblemScenario) for s in scenarios):
-            raise ConfigurationError(
-                "peers: they restate the built-in scenarios' problems, not your own "
-                "controller's; leave --peers out with --problem"
-            )
-
-        peer_jobs = peer_rows(load_peers(peers), scenarios)
+    peer_jobs = _peer_jobs(peers, scenarios)
     bar = Progress(
         cfg.repeats * len(rows) + len(peer_jobs),
         enabled=sys.stderr.isatty() if progress is None else progress,
@@ -109,22 +98,44 @@ def run(
         "schema": SCHEMA,
         "command": command,
         "fingerprint": fp,
-        "config": {
-            "steps": cfg.steps,
-            "steps_label": cfg.steps
-            if cfg.steps is not None
-            else "/".join(sorted({str(s.steps) for s in scenarios})),
-            "repeats": cfg.repeats,
-            "warmup": cfg.warmup,
-            "threads": threads,
-            "warm_start": sorted({v.get("warm_start", True) for v in variants}),
-            "variants": variants,
-            "backends": backends,
-            "peers": str(peers) if peers is not None else None,
-        },
+        "config": _config(cfg, scenarios, threads, variants, backends, peers),
         "timer_overhead_ns": overhead,
         "scenarios": {s.name: s.describe() for s in scenarios},
         "rows": out_rows,
+    }
+
+
+def _peer_jobs(peers: str | Path | None, scenarios: list[Scenario]) -> list[Any]:
+    """The peer implementations' rows for ``scenarios`` (none without ``peers``)."""
+    if peers is None:
+        return []
+    from .peers import load_peers, peer_rows
+    from .problem import ProblemScenario
+
+    if any(isinstance(s, ProblemScenario) for s in scenarios):
+        raise ConfigurationError(
+            "peers: they restate the built-in scenarios' problems, not your own "
+            "controller's; leave --peers out with --problem"
+        )
+    return peer_rows(load_peers(peers), scenarios)
+
+
+def _config(cfg: runner.RunConfig, scenarios: list[Scenario], threads: int,
+            variants: list[dict[str, Any]], backends: list[str] | None,
+            peers: str | Path | None) -> dict[str, Any]:
+    """The record's ``config``: how the run was set up."""
+    return {
+        "steps": cfg.steps,
+        "steps_label": cfg.steps
+        if cfg.steps is not None
+        else "/".join(sorted({str(s.steps) for s in scenarios})),
+        "repeats": cfg.repeats,
+        "warmup": cfg.warmup,
+        "threads": threads,
+        "warm_start": sorted({v.get("warm_start", True) for v in variants}),
+        "variants": variants,
+        "backends": backends,
+        "peers": str(peers) if peers is not None else None,
     }
 
 

@@ -135,20 +135,7 @@ def plot_step(
     t_y, y_past, t_u, u_past, t_du, du_past = _past(info, past, past_steps or N, dt, ny)
     fig, axes = plt.subplots(3, 1, figsize=(9.5, 6.6), sharex=True)
     ax_y, ax_u, ax_du = axes
-    y_k = np.asarray(info.history)[:ny]
-    w = np.asarray(info.reference, dtype=float).reshape(-1, ny)
-    t_w = t_plan[1:] if w.shape[0] == 1 else t_plan[N + 1 - w.shape[0] :]
-    w = np.repeat(w, N, axis=0) if w.shape[0] == 1 else w
-    for j, name in enumerate(out_names):
-        c = _color(j, ny)
-        ax_y.plot(t_y, y_past[:, j], "o-", ms=2.5, lw=1.0, color=c,
-                  label=_label("y", name, ny) + " measured")
-        ax_y.plot(np.r_[tk, t_plan[1:]], np.r_[y_k[j], y_pred[:, j]], "s--", ms=2.5, lw=1.0,
-                  color=c, alpha=0.8, label=_label("y", name, ny) + " predicted")
-        ax_y.plot(t_w, w[:, j], "-.", lw=1.0, color="k" if ny == 1 else c,
-                  label=_label("w", name, ny))
-    _limit_lines(ax_y, lim, "y", out_names, soft=True)
-    ax_y.set_ylabel(_axis_label("y", out_names))
+    _outputs(ax_y, info, (t_y, y_past), t_plan, out_names, lim)
     _staircases(ax_u, "u", in_names, (t_u, u_past), (t_plan, u_full), lim)
     _staircases(ax_du, "du", in_names, (t_du, du_past), (t_plan, du_full), lim)
     for ax in axes:
@@ -162,6 +149,29 @@ def plot_step(
     fig.suptitle(title or f"step k = {info.k}: path {info.path!r}, cost J = {cost:.4g}")
     fig.tight_layout()
     return fig if path is None else _save(plt, fig, path)
+
+
+def _outputs(ax: Axes, info: Any, past: tuple[np.ndarray, np.ndarray], t_plan: np.ndarray,
+             names: tuple[str, ...], lim: Any) -> None:
+    """The output panel: measured past, prediction from ``y_k``, reference, soft limits."""
+    y_pred = np.asarray(info.y_pred)
+    N, ny = y_pred.shape
+    t_y, y_past = past
+    tk = t_plan[0]
+    y_k = np.asarray(info.history)[:ny]
+    w = np.asarray(info.reference, dtype=float).reshape(-1, ny)
+    t_w = t_plan[1:] if w.shape[0] == 1 else t_plan[N + 1 - w.shape[0] :]
+    w = np.repeat(w, N, axis=0) if w.shape[0] == 1 else w
+    for j, name in enumerate(names):
+        c = _color(j, ny)
+        ax.plot(t_y, y_past[:, j], "o-", ms=2.5, lw=1.0, color=c,
+                label=_label("y", name, ny) + " measured")
+        ax.plot(np.r_[tk, t_plan[1:]], np.r_[y_k[j], y_pred[:, j]], "s--", ms=2.5, lw=1.0,
+                color=c, alpha=0.8, label=_label("y", name, ny) + " predicted")
+        ax.plot(t_w, w[:, j], "-.", lw=1.0, color="k" if ny == 1 else c,
+                label=_label("w", name, ny))
+    _limit_lines(ax, lim, "y", names, soft=True)
+    ax.set_ylabel(_axis_label("y", names))
 
 
 def _staircases(
