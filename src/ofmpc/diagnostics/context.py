@@ -26,12 +26,16 @@ class Controller(Protocol):
     twin of the configuration with constructor arguments overridden.
     """
 
-    model: Any
-    predictor: Any
-    problem: Any
-    qp: Any
-    last: Any
-
+    @property
+    def model(self) -> Any: ...  # noqa: D102
+    @property
+    def predictor(self) -> Any: ...  # noqa: D102
+    @property
+    def problem(self) -> Any: ...  # noqa: D102
+    @property
+    def qp(self) -> Any: ...  # noqa: D102
+    @property
+    def last(self) -> Any: ...  # noqa: D102
     @property
     def N(self) -> int: ...  # noqa: D102
     @property
