@@ -125,27 +125,29 @@ def test_plot_step_positional_and_before_any_step(paper_model):
     _close(fig)
 
 
-@pytest.mark.parametrize("layout", ["public", "private"])
-def test_plot_step_reads_the_predictor_of_either_step_record_layout(paper_model, layout):
-    """StepInfo with a public predictor and form (the rebuilt core) or, before it, only a
-    private problem holding the predictor: the same positional plan and history past."""
+def test_plot_step_reads_the_public_predictor_and_form_of_a_step_record(paper_model):
+    """StepInfo's public predictor and form (no private problem data): the positional
+    plan drawn as amplitudes and the model's own history as the past; a record without
+    a predictor still draws (its past is y_k alone)."""
     from types import SimpleNamespace
 
     mpc = ofmpc.MPC(paper_model, N=6, form="positional")
     ofmpc.simulate(mpc, paper_model, 5, reference=1.0)
     last = mpc.last
+    assert not hasattr(last, "_problem") and last.form == "positional"
     fields = {name: getattr(last, name) for name in
               ("k", "u", "du", "plan", "y_pred", "history", "reference", "cost", "path")}
-    if layout == "public":
-        record = SimpleNamespace(**fields, predictor=mpc.predictor, form="positional")
-    else:
-        record = SimpleNamespace(**fields, _problem=SimpleNamespace(predictor=mpc.predictor))
+    record = SimpleNamespace(**fields, predictor=mpc.predictor, form="positional")
     fig = plotting.plot_step(record)
     plan = _lines(fig.axes[1])["u(t) plan"]
     np.testing.assert_allclose(plan.get_ydata()[:6], last.plan[:, 0])  # positional: u itself
     y_hist = mpc.predictor.split_history(np.asarray(last.history))[0]
     measured = _lines(fig.axes[0])["y(t) measured"].get_ydata()
     np.testing.assert_allclose(measured, np.asarray(y_hist).ravel()[::-1])  # the model's past
+    _close(fig)
+    bare = SimpleNamespace(**fields)  # no predictor, no form: incremental, past y_k only
+    fig = plotting.plot_step(bare)
+    assert len(_lines(fig.axes[0])["y(t) measured"].get_ydata()) == 1
     _close(fig)
 
 

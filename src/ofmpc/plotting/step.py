@@ -194,15 +194,8 @@ def _staircases(
 
 
 def _predictor(info: Any) -> Any:
-    """The predictor of the step's controller, or None.
-
-    ``StepInfo.predictor`` (public since the step core was rebuilt); a record of the
-    earlier layout holds it in its problem data only.
-    """
-    predictor = getattr(info, "predictor", None)
-    if predictor is None:  # the earlier StepInfo: its private problem's predictor
-        predictor = getattr(getattr(info, "_problem", None), "predictor", None)
-    return predictor
+    """The predictor of the step's controller (``StepInfo.predictor``), or None."""
+    return getattr(info, "predictor", None)
 
 
 def _plan(info: Any, plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
