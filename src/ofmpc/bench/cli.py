@@ -16,6 +16,12 @@ import sys
 from typing import Any
 
 from ..exceptions import ConfigurationError
+from .options import (  # noqa: F401  (parse_value, parse_settings: part of this module's API)
+    backends,
+    blas_threads,
+    parse_settings,
+    parse_value,
+)
 
 EPILOG = """\
 examples:
@@ -38,54 +44,6 @@ settings: KEY=VALUE[,KEY=VALUE...] is one variant (repeat --settings for several
 """
 
 
-def parse_value(text: str) -> Any:
-    """The Python value of one ``--settings`` value.
-
-    ``true``/``yes``/``on`` and ``false``/``no``/``off`` become booleans, ``none``/``null``
-    becomes None (all case-insensitive), then an int or a float is tried; anything else is
-    kept as the stripped text.
-    """
-    low = text.strip().lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    if low in ("none", "null"):
-        return None
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text.strip()
-
-
-def parse_settings(items: list[str] | None) -> list[dict[str, Any]]:
-    """``["a=1,b=x", "default"]`` -> ``[{"a": 1, "b": "x"}, {}]``."""
-    if not items:
-        return [{}]
-    variants = []
-    for item in items:
-        settings: dict[str, Any] = {}
-        if item.strip().lower() not in ("", "default"):
-            for part in item.split(","):
-                key, eq, value = part.partition("=")
-                if not eq or not key.strip():
-                    raise ConfigurationError(
-                        f"--settings: expected KEY=VALUE[,KEY=VALUE...], found {item!r}"
-                    )
-                settings[key.strip()] = parse_value(value)
-        if settings not in variants:
-            variants.append(settings)
-    return variants
-
-
-def _split_list(items: list[str] | None) -> list[str] | None:
-    if not items:
-        return None
-    return [x.strip() for item in items for x in item.split(",") if x.strip()]
-
-
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``bench`` (and ``bench report``) to the ``ofmpc`` command."""
     p = subparsers.add_parser(
@@ -95,6 +53,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_run_options(p)
+    p.set_defaults(func=main)
+    sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
+    _add_report(sub)
+    _add_qp(sub)
+    return p  # type: ignore[no-any-return]
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``ofmpc bench`` itself: what to run, how long, what to write."""
     p.add_argument(
         "--suite",
         choices=["quick", "full"],
@@ -141,6 +109,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--settings", action="append", metavar="K=V[,K=V]", help="one settings variant; repeatable"
     )
     p.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1)")
+    _add_outputs(p)
+
+
+def _add_outputs(p: argparse.ArgumentParser) -> None:
+    """The options of ``ofmpc bench`` that say what to write and show."""
     p.add_argument("--json", metavar="FILE", help="write the full record (JSON)")
     p.add_argument("--csv", metavar="FILE", help="write the rows (CSV)")
     p.add_argument("--plot", metavar="FILE", help="write time distributions + scaling (PNG)")
@@ -164,8 +137,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     prog.add_argument("--no-progress", action="store_false", dest="progress")
     _add_view(p)
     p.add_argument("--list", action="store_true", help="list scenarios and backends, then exit")
-    p.set_defaults(func=main)
-    sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
+
+
+def _add_report(sub: Any) -> None:
+    """``ofmpc bench report FILE``: re-render a saved record."""
     rep = sub.add_parser("report", help="re-render a saved JSON record")
     rep.add_argument("file", help="JSON written by ofmpc bench --json")
     rep.add_argument("--plot", metavar="FILE", help="write the figure (PNG)")
@@ -177,6 +152,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--no-samples", action="store_true", help="with --json: leave the per-step samples out"
     )
     rep.set_defaults(func=report_main)
+
+
+def _add_qp(sub: Any) -> None:
+    """``ofmpc bench qp DIR``: every backend on a folder of QPs."""
     qp = sub.add_parser(
         "qp",
         help="time and judge every backend on a folder of QPs (qpsolvers npz layout)",
@@ -194,12 +173,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     qp.add_argument("--details", action="store_true", help="list every answer not correct")
     qp.add_argument("--json", metavar="FILE", help="write every outcome (JSON)")
     qp.set_defaults(func=qp_main)
-    return p  # type: ignore[no-any-return]
 
 
 def _add_view(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wide", action="store_true",
-                   help="all columns: floors, percentiles (about 160 characters wide)")
+                   help="all columns: floors, percentiles (about 190 characters wide)")
     p.add_argument("--targets", action="store_true",
                    help="also check the internal performance targets of issues 4 and 11")
 
@@ -227,8 +205,8 @@ def qp_main(args: argparse.Namespace) -> int:
     from . import qp
 
     try:
-        with _blas_threads(args.threads):
-            outcomes = qp.run_qp_set(args.dir, _backends(args.backend), args.repeats,
+        with blas_threads(args.threads):
+            outcomes = qp.run_qp_set(args.dir, backends(args.backend), args.repeats,
                                      ACCURACY if args.accuracy is None else args.accuracy)
     except ConfigurationError as exc:
         print(f"ofmpc bench qp: {exc}", file=sys.stderr)
@@ -239,31 +217,6 @@ def qp_main(args: argparse.Namespace) -> int:
             json.dump([dataclasses.asdict(o) for o in outcomes], fh, indent=1)
         print(f"record: {args.json}")
     return 1 if any(o.verdict == "wrong" for o in outcomes) else 0
-
-
-def _blas_threads(threads: int) -> Any:
-    import contextlib
-
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=threads)
-
-
-def _backends(items: list[str] | None) -> list[str] | None:
-    from ..solvers import available_backends
-
-    names = _split_list(items)
-    if names is None:
-        return None
-    out: list[str] = []
-    for name in names:
-        add = available_backends(include_qpsolvers=True) if name.lower() == "all" else [name]
-        out += [n for n in add if n not in out]
-    if not out:
-        raise ConfigurationError("--backend: no backend named")
-    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -320,7 +273,7 @@ def main(args: argparse.Namespace) -> int:
         )
         results = run(
             scenarios,
-            _backends(args.backend),
+            backends(args.backend),
             variants,
             cfg,
             threads=args.threads,
