@@ -117,7 +117,5 @@ def test_diagnostics_never_import_the_controller():
             assert not {"ofmpc.controller", "ofmpc.statespace_mpc"} & deps, module
 
 
-@pytest.mark.xfail(strict=True, reason="ofmpc.sweep.study imports ofmpc.sweep.build inside "
-                   "a function (check_study) while build imports study's Signal, Study")
 def test_no_import_cycle_anywhere():
     assert cycles(import_graph()) == []

@@ -11,7 +11,7 @@ plants and disturbances (common random numbers) and one run replays from its row
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import control
 import numpy as np
@@ -22,7 +22,9 @@ from ..exceptions import ConfigurationError, OFMPCError
 from ..limits import Limits
 from ..models import ARXModel
 from .distributions import Dist
-from .study import Signal, Study
+
+if TYPE_CHECKING:  # annotations only: study.py calls check_study (no import cycle)
+    from .study import Signal, Study
 
 
 @dataclass
