@@ -7,9 +7,12 @@ import pytest
 
 import ofmpc
 from ofmpc import MPC, ARXModel, Limits
+from ofmpc.exceptions import MeasurementError
 from ofmpc.refine import ActiveSetCheck
 from ofmpc.solvers import Status, get_backend
 from ofmpc.solvers.base import QPData
+
+from .conftest import random_stable_arx
 
 needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(), reason="needs daqp")
 PAPER = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
@@ -146,3 +149,26 @@ def test_the_unconstrained_gain_gives_the_controller_s_moves():
         u = float(mpc.step(y, 1.0)[0])
         np.testing.assert_allclose(u - u_prev, F @ np.concatenate([[1.0], h]), atol=1e-12)
         u2, u1, y2, y1 = u1, u, y1, y
+
+
+def test_the_vector_and_general_routes_give_the_same_moves_bit_for_bit():
+    """Float vectors take the lean route (one reduction proves them in range); lists the
+    general one; both the SISO float route and its array twin agree too."""
+    rng = np.random.default_rng(11)
+    model = random_stable_arx(rng, 2, 3, 2)
+    for limits in (None, Limits(du_min=-0.05, du_max=0.05, u_min=-1.0, u_max=1.0)):
+        lean, general = MPC(model, N=8, Nu=3, limits=limits), MPC(model, N=8, Nu=3, limits=limits)
+        for k in range(60):
+            y, w = rng.normal(size=3), np.array([1.0, -1.0, 0.5]) * (k // 20)
+            u1, u2 = lean.step(y, w), general.step(y.tolist(), w.tolist())
+            assert u1.tolist() == u2.tolist() and lean.last.path == general.last.path
+            assert lean.last.z.tolist() == general.last.z.tolist()
+    siso, twin = MPC(PAPER, N=10), MPC(PAPER, N=10)
+    for _ in range(40):
+        y = float(rng.normal())
+        assert siso.step(y, 1.0).tolist() == twin.step(np.array([y]), np.array([1.0])).tolist()
+    for bad in (np.array([np.nan, 0.0, 0.0]), np.array([1e10, 0.0, 0.0])):
+        before = lean.state()
+        with pytest.raises(MeasurementError, match="^y: "):
+            lean.step(bad, np.zeros(3))
+        assert lean.state()["history"].tolist() == before["history"].tolist()

@@ -34,6 +34,7 @@ class Stepping(QPSteps):
     _primed: bool
     _constrained: bool
     _finite_by_bound: bool
+    _options: dict[str, Any]
     _record: tuple[Any, ...] | None
     _info: Any
     k: int
@@ -101,6 +102,40 @@ class Stepping(QPSteps):
                         d_used, None, c1, self._options["limit_tol"])
         self._info = None
         return np.array((u,))
+
+    def _step_vectors(self, y: np.ndarray, w: np.ndarray, t0: float) -> np.ndarray:
+        """:meth:`step` with ``y`` and a constant ``w`` as checked float vectors.
+
+        The tentative data as in the general route; an unconstrained incremental plan is
+        applied here directly (no limits: nothing to project), the rest goes on to
+        :meth:`_finish`.
+        """
+        pred = self.predictor
+        ny = pred.ny
+        dn = self._d_next
+        hn = dn[ny:]
+        pred.measure(self._d[ny:], hn, y, self._primed)
+        dn[:ny] = w
+        u_prev = hn[pred.input_slice].copy()
+        if self._constrained or pred.form != "incremental" or not self._finite_by_bound:
+            return self._finish(t0, dn, hn, dn[:ny], None, u_prev,
+                                self._options["time_limit"])
+        fp = self.fastpath
+        ts = time.perf_counter()
+        if fp.gain is None:
+            c1 = fp.K_c1.dot(dn)
+            v = dtrtrs(fp.R, c1)[0]
+        else:
+            c1, v = None, fp.gain[0].dot(dn)
+        solve_time = time.perf_counter() - ts
+        self._plan = v
+        du = v[: pred.nu].copy()
+        u = u_prev + du
+        d_used = dn.copy()
+        self._d, self._d_next = dn, self._d
+        return self._commit(hn, u, True, t0, (
+            du, v, Status.OPTIMAL, "solved", "unconstrained", "qr", 0, solve_time, 0.0,
+            "configured", None, self.problem, d_used, None, c1))
 
     def _finish(self, t0: float, dn: np.ndarray, hn: np.ndarray, w: np.ndarray,
                 preview: np.ndarray | None, u_prev: np.ndarray, limit: float | None,

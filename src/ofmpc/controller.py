@@ -160,6 +160,7 @@ class MPC(Configurable, Persistence, Stepping):
         self._finite_by_bound = bool(rows * max(rng, 1.0) < 1e150)
         #: the scalar route: one output, one input, the plain ARX history (no noise
         #: filter, no extra slots), called with Python floats
+        self._yshape = (pred.ny,)
         self._scalar = (pred.ny == 1 and pred.nu == 1 and type(pred) is Predictor
                         and not pred._p and pred.history_size == 2 * pred.n + 1)
 
@@ -279,6 +280,14 @@ class MPC(Configurable, Persistence, Stepping):
                 and time_limit is None and -MAX_ABS <= y <= MAX_ABS
                 and -MAX_ABS <= w <= MAX_ABS):
             return self._step1(y, w, t0)
+        if (type(y) is np.ndarray and type(w) is np.ndarray and u_applied is None
+                and time_limit is None and y.shape == w.shape == self._yshape
+                and y.dtype == w.dtype == _F64):
+            # a measurement and a constant reference as float vectors: one reduction each
+            # proves them finite, within 1e150 and within the data range (NaN fails)
+            rng = self._options["data_range"]
+            if np.abs(y).max() <= rng and np.abs(w).max() <= rng:
+                return self._step_vectors(y, w, t0)
         pred = self.predictor
         ny, nu = pred.ny, pred.nu
         yk = self._signal(y, ny, "y")
@@ -383,4 +392,4 @@ class MPC(Configurable, Persistence, Stepping):
         )
 
 
-
+_F64 = np.dtype(np.float64)
