@@ -29,6 +29,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from . import blocking
 from ._validation import vector
 from .exceptions import IllPosedProblemError
 from .models import ARXModel
@@ -368,6 +369,16 @@ def _control_horizon(c: _Context) -> Outcome:
     useful = c.mpc.N - dmin
     if useful <= 0:
         return "info", "no move acts within N (see horizon_vs_dead_time)", float(Nu)
+    blocks = getattr(c.mpc.predictor, "blocks", (1,) * Nu)
+    if max(blocks[:-1], default=1) > 1:  # move blocking: the moves start at the block starts
+        late = int(np.count_nonzero(blocking.starts(blocks) >= useful))
+        name = f"Nu = {list(blocks)} ({Nu} blocks)"
+        if late:
+            return "warning", (
+                f"{name}: the last {late} block move(s) act after y_(k+N) (dead time "
+                f"{dmin}) and stay zero; expected blocks starting before N - dead time "
+                f"= {useful}"), float(Nu)
+        return "info", f"{name}: every block starts before N - dead time = {useful}", float(Nu)
     if Nu > useful:
         msg = (
             f"Nu = {Nu}: the last {Nu - useful} move(s) act after y_(k+N) "
@@ -560,7 +571,7 @@ def _nominal_transient(c: _Context) -> tuple[np.ndarray, float] | None:
         return None
     P = mpc.problem
     try:
-        twin = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar,
+        twin = MPC(mpc.model, mpc.N, _control_blocks(mpc), mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar,
                    form=mpc.predictor.form, limits=replace(mpc.limits, y_hard=True))
     except Exception:  # noqa: BLE001 - a review never fails because of its own probe
         return None
@@ -604,12 +615,17 @@ def _output_limits_in_transient(c: _Context) -> Outcome:
     return "info", "the unconstrained transient stays clear of the output limits", 0.0
 
 
+def _control_blocks(mpc: Any) -> Any:
+    """The control horizon to rebuild ``mpc`` with: its blocks, or ``Nu``."""
+    return getattr(mpc.predictor, "blocks", mpc.Nu)
+
+
 def _free_transient(c: _Context) -> np.ndarray:
     from .controller import MPC
     from .simulation import simulate
 
     mpc, P = c.mpc, c.mpc.problem
-    free = MPC(mpc.model, mpc.N, mpc.Nu, mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar,
+    free = MPC(mpc.model, mpc.N, _control_blocks(mpc), mpc.No, Qy=P.Qy_bar, Qu=P.Qu_bar,
                form=mpc.predictor.form)
     return simulate(free, mpc.model, 3 * mpc.N, reference=c.w).y_true
 

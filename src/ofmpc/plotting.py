@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
+from . import blocking
 from .exceptions import BackendNotAvailable, ConfigurationError
 from .limits import Limits
 from .trajectory import Trajectory
@@ -223,7 +224,7 @@ def plot_step(
     plt = _pyplot()
     y_pred, plan = np.asarray(info.y_pred), np.asarray(info.plan)
     N, ny = y_pred.shape
-    Nu, nu = plan.shape
+    nu = plan.shape[1]
     if getattr(model, "dt", None):
         dt, unit = float(model.dt), str(getattr(model, "time_unit", "s"))
     elif past is not None:
@@ -234,10 +235,9 @@ def plot_step(
     in_names = _names(model, "input_names", nu, "u", past)
     lim = _resolve(limits, nu, ny)
     tk = info.k * dt
-    du_plan, u_plan = _plan(info, plan)
+    du_plan, u_plan = _plan(info, plan, N)
     t_plan = tk + dt * np.arange(N + 1)  # plan held after Nu moves, to the horizon's end
-    u_full = _hold(np.vstack([u_plan, np.repeat(u_plan[-1:], N - Nu, axis=0)]))
-    du_full = _hold(np.vstack([du_plan, np.zeros((N - Nu, nu))]))
+    u_full, du_full = _hold(u_plan), _hold(du_plan)
     t_y, y_past, t_u, u_past, t_du, du_past = _past(info, past, past_steps or N, dt, ny)
     fig, axes = plt.subplots(3, 1, figsize=(9.5, 6.6), sharex=True)
     ax_y, ax_u, ax_du = axes
@@ -419,17 +419,23 @@ def _names(model: Any, attr: str, size: int, prefix: str, past: Trajectory | Non
     return names
 
 
-def _plan(info: Any, plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Increments and amplitudes of the plan (incremental or positional form)."""
+def _plan(info: Any, plan: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample increments and amplitudes ``(N, nu)`` of the plan (either form).
+
+    Held after the last move; with move blocking, held within each block.
+    """
     u_prev = np.asarray(info.u) - np.asarray(info.du)
-    predictor = getattr(getattr(info, "_problem", None), "predictor", None)
-    if getattr(predictor, "form", "incremental") == "positional":
-        u_plan = plan
-        du_plan = np.diff(np.vstack([u_prev, plan]), axis=0)
-    else:
-        du_plan = plan
-        u_plan = u_prev + np.cumsum(plan, axis=0)
-    return du_plan, u_plan
+    predictor = getattr(info, "predictor", None) or getattr(
+        getattr(info, "_problem", None), "predictor", None)
+    form = getattr(predictor, "form", "incremental")
+    Nu, nu = plan.shape
+    blocks = getattr(predictor, "blocks", None)
+    if blocks is None or len(blocks) != Nu or sum(blocks) != N:
+        blocks = (1,) * (Nu - 1) + (N - Nu + 1,)
+    per_sample = blocking.expand(plan, blocks, nu, form)
+    if form == "positional":
+        return np.diff(np.vstack([u_prev, per_sample]), axis=0), per_sample
+    return per_sample, u_prev + np.cumsum(per_sample, axis=0)
 
 
 def _past(

@@ -19,6 +19,11 @@ where ``h_k`` is the controller's raw history vector (layout below), ``v`` the p
   ``u`` held at ``u_{k+Nu-1}`` after ``Nu`` moves; the cost penalises ``u`` itself
   (eq. (23)), which is what leaves a steady-state offset.
 
+With move blocking (``Nu`` a list of block lengths, :mod:`ofmpc.blocking`) ``v`` has one
+move per block: the increment at the block's first sample (incremental) or the amplitude
+held over the block (positional); ``G``'s columns are those of the per-sample plan
+combined by :func:`ofmpc.blocking.expansion`.
+
 History layout (most recent first)::
 
     h_k = [y_k, y_{k-1}, ..., y_{k-n}, u_{k-1}, u_{k-2}, ..., u_{k-n}]
@@ -57,10 +62,12 @@ predictor above, bit for bit.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 
+from . import blocking
 from ._validation import MAX_ABS, positive_int
 from .exceptions import ConfigurationError, IllPosedProblemError
 from .models import ARXModel
@@ -78,13 +85,19 @@ class Predictor:
     N
         Prediction horizon (number of predicted samples, ``N >= 1``).
     Nu
-        Control horizon (number of free moves, ``1 <= Nu <= N``); defaults to ``N``.
+        Control horizon: the number of free moves (``1 <= Nu <= N``, ``du = 0`` after
+        them), or move blocking as a list of block lengths summing to at most ``N``
+        (MATLAB's ``ControlHorizon`` vector: the input may change only at the start of a
+        block; the last block extends to ``N``; see :mod:`ofmpc.blocking`).  Defaults
+        to ``N``.  The attribute :attr:`Nu` is then the number of blocks and
+        :attr:`blocks` their lengths (summing to ``N``).
     form
         ``"incremental"`` (offset-free, default) or ``"positional"``.
     """
 
     def __init__(
-        self, model: ARXModel, N: int, Nu: int | None = None, form: Form = "incremental"
+        self, model: ARXModel, N: int, Nu: int | Sequence[int] | None = None,
+        form: Form = "incremental"
     ) -> None:
         if not isinstance(model, ARXModel):
             raise ConfigurationError(
@@ -92,9 +105,9 @@ class Predictor:
             )
         self.model = model
         self.N = positive_int(N, "N")
-        self.Nu = self.N if Nu is None else positive_int(Nu, "Nu")
-        if self.Nu > self.N:
-            raise ConfigurationError(f"Nu: expected 1 <= Nu <= N = {self.N}, found {self.Nu}")
+        #: block lengths summing to N (:mod:`ofmpc.blocking`); Nu = number of free moves
+        self.blocks = blocking.resolve(Nu, self.N)
+        self.Nu = len(self.blocks)
         if form not in ("incremental", "positional"):
             raise ConfigurationError(
                 f"form: expected 'incremental' or 'positional', found {form!r}"
@@ -117,11 +130,12 @@ class Predictor:
         self.nv = self.Nu * nu
         eye_h = np.eye(self.history_size)
         y_hist, u_hist = self.split_history(eye_h)
-        zero_v = np.zeros((self.Nu, nu, self.history_size))
+        zero_v = np.zeros((self.N, nu, self.history_size))
         p = self.nv
         y0 = np.zeros((n + 1, ny, p))
         u0 = np.zeros((n, nu, p))
-        v_basis = np.eye(p).reshape(self.Nu, nu, p)
+        # the plan's basis as per-sample inputs: moves at block starts / held amplitudes
+        v_basis = blocking.expansion(self.blocks, nu, form).reshape(self.N, nu, p)
         with np.errstate(over="ignore", invalid="ignore"):  # checked just below
             self.M = self._filtered_free_response() if m else self._propagate(
                 y_hist, u_hist, zero_v)
@@ -247,7 +261,7 @@ class Predictor:
         du_past = np.zeros((n, nu, px + pu))  # du_past[i] = du_{k-i}, i >= 1
         if pu:
             du_past[1:][::-1] = np.eye(pu, px + pu, px).reshape(n - 1, nu, px + pu)
-        zeros = np.zeros((self.Nu, nu, px + pu))
+        zeros = np.zeros((self.N, nu, px + pu))
         Y = self._propagate_increments(np.zeros((ny, px + pu)), dy, du_past, zeros)
         return Y[:, :px], Y[:, px:]
 
@@ -267,14 +281,14 @@ class Predictor:
         ``dy_{k+j} = sum_i B_i du_{k+j-i} - A_i dy_{k+j-i}``,
         ``y_{k+j} = y_{k+j-1} + dy_{k+j}``.
         """
-        n, N, Nu = self.n, self.N, self.Nu
+        n, N = self.n, self.N
         A, B = self.model.A, self.model.B
         p = y_k.shape[-1]
         dys = {-i: dy[i] for i in range(n)}  # time offset -> increment
         dus = {-i: du_past[i] for i in range(1, n)}
         zero_u = np.zeros((self.nu, p))
-        for j in range(N):
-            dus[j] = dv[j] if j < Nu else zero_u
+        for j in range(N):  # dv: per-sample increments (N or fewer, zero after)
+            dus[j] = dv[j] if j < dv.shape[0] else zero_u
         out = np.empty((N, self.ny, p))
         y = y_k.copy()
         for j in range(1, N + 1):
@@ -322,12 +336,12 @@ class Predictor:
 
     def _propagate_positional(self, y_hist, u_hist, v) -> np.ndarray:
         """Eq. (4) run forward: y_{k+j} = sum_i B_i u_{k+j-i} - A_i y_{k+j-i}."""
-        n, N, Nu = self.n, self.N, self.Nu
+        n, N = self.n, self.N
         A, B = self.model.A, self.model.B
         ys = {-i: y_hist[i] for i in range(n)}
         us = {-i: u_hist[i - 1] for i in range(1, n)}
-        for j in range(N):
-            us[j] = v[min(j, Nu - 1)]
+        for j in range(N):  # v: per-sample amplitudes (held after the last)
+            us[j] = v[min(j, v.shape[0] - 1)]
         p = v.shape[-1]
         out = np.empty((N, self.ny, p))
         for j in range(1, N + 1):

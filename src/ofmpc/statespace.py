@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from . import blocking
 from ._validation import as_float_array, finite, is_control_system, positive_float, positive_int
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError, MeasurementError
 
@@ -219,7 +220,7 @@ class StateSpaceModel:
         """True when every pole lies inside the circle of radius ``1 - margin``."""
         return bool(np.all(np.abs(self.poles()) < 1.0 - margin))
 
-    def predictor(self, N: int, Nu: int | None = None, form: str = "incremental"
+    def predictor(self, N: int, Nu: Any = None, form: str = "incremental"
                   ) -> StateSpacePredictor:
         """The :class:`StateSpacePredictor` for this model (used by :class:`~ofmpc.MPC`)."""
         return StateSpacePredictor(self, N, Nu, form)
@@ -271,7 +272,7 @@ class StateSpacePredictor:
     committed, after the controller has put the really applied ``u_{k-1}`` in ``h_k``.
     """
 
-    def __init__(self, model: StateSpaceModel, N: int, Nu: int | None = None,
+    def __init__(self, model: StateSpaceModel, N: int, Nu: Any = None,
                  form: str = "incremental") -> None:
         if not isinstance(model, StateSpaceModel):
             raise ConfigurationError(
@@ -283,9 +284,8 @@ class StateSpacePredictor:
             )
         self.model, self.form = model, form
         self.N = positive_int(N, "N")
-        self.Nu = self.N if Nu is None else positive_int(Nu, "Nu")
-        if self.Nu > self.N:
-            raise ConfigurationError(f"Nu: expected 1 <= Nu <= N = {self.N}, found {self.Nu}")
+        self.blocks = blocking.resolve(Nu, self.N)  # block lengths (ofmpc.blocking)
+        self.Nu = len(self.blocks)
         nx, ny, nu = model.nx, model.ny, model.nu
         self.nx, self.ny, self.nu, self.n = nx, ny, nu, nx
         self.nv = self.Nu * nu
@@ -334,9 +334,11 @@ class StateSpacePredictor:
             acc = acc + C @ Ap
             Phi[j - 1] = acc
         G = np.zeros((N, ny, Nu, nu))
+        first = blocking.starts(self.blocks)  # each block's move acts from its first sample
         for j in range(1, N + 1):
-            for i in range(min(j, Nu)):
-                G[j - 1, :, i, :] = S[j - i]
+            for i in range(Nu):
+                if first[i] < j:
+                    G[j - 1, :, i, :] = S[j - first[i]]
         return Phi.reshape(N * ny, nx), G.reshape(N * ny, self.nv)
 
     # -- the paper's maps -------------------------------------------------------------------

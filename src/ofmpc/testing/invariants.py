@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import blocking
 from ..exceptions import MeasurementError
 from ..predictor import Predictor
 from ._closed_loop import (
@@ -69,8 +70,9 @@ def assert_predictor_consistent(
     ``initial_y`` (shape ``(n, ny)``, zeros by default) through the inputs ``past_u``
     (shape ``(P, nu)``, ``P >= n``, oldest first, ending with ``u_{k-1}``) and then the
     plan (``(Nu, nu)``: increments for the incremental form, amplitudes for the positional
-    one; held after ``Nu`` moves).  The history ``h_k`` is read off that simulation and
-    the predictions ``y_{k+1} .. y_{k+N}`` must equal the simulated outputs.
+    one; held after ``Nu`` moves, or within each block with move blocking).  The history
+    ``h_k`` is read off that simulation and the predictions ``y_{k+1} .. y_{k+N}`` must
+    equal the simulated outputs.
     """
     model = predictor.model if model is None else model
     n, ny, nu, N, Nu = predictor.n, predictor.ny, predictor.nu, predictor.N, predictor.Nu
@@ -79,8 +81,11 @@ def assert_predictor_consistent(
     P = past.shape[0]
     if P < n:
         raise ValueError(f"past_u: expected at least n = {n} past inputs, found {P}")
-    future = past[-1] + np.cumsum(v, axis=0) if predictor.form == "incremental" else v
-    u_all = np.vstack([past, future, np.repeat(future[-1:], N - Nu + 1, axis=0)])
+    blocks = getattr(predictor, "blocks", (1,) * (Nu - 1) + (N - Nu + 1,))
+    per_sample = blocking.expand(v, blocks, nu, predictor.form)  # (N, nu), held in blocks
+    future = past[-1] + np.cumsum(per_sample, axis=0) if predictor.form == "incremental" \
+        else per_sample
+    u_all = np.vstack([past, future, future[-1:]])
     y_init = np.zeros((model.n, ny)) if initial_y is None else np.asarray(initial_y, float)
     y = model.simulate(u_all, y_past=y_init.reshape(model.n, ny))
     h = np.concatenate([y[P - np.arange(n + 1)].ravel(), u_all[P - 1 - np.arange(n)].ravel()])
