@@ -15,7 +15,7 @@ from ..models import ARXModel
 @dataclass(frozen=True)
 class Horizons:
     N: int
-    Nu: int
+    Nu: int | tuple[int, ...]  # free moves, or block lengths (move blocking)
     No: int
 
 
@@ -30,7 +30,7 @@ class Tuning:
     """Horizons, weights and form: everything of an :class:`~ofmpc.MPC` but the model."""
 
     N: int
-    Nu: int
+    Nu: int | tuple[int, ...]  # free moves, or block lengths (move blocking)
     No: int
     Qy: Any
     Qu: Any

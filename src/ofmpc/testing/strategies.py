@@ -34,6 +34,7 @@ __all__ = [
     "Tuning",
     "Weights",
     "arx_models",
+    "blocked_horizons",
     "continuous_systems",
     "dead_time",
     "disturbances",
@@ -236,6 +237,34 @@ def horizons(
 
 
 @st.composite
+def blocked_horizons(
+    draw: Any,
+    model: ARXModel | None = None,
+    *,
+    max_N: int = 12,
+    max_blocks: int | None = 4,
+    max_No: int = 2,
+    min_N: int = 2,
+) -> Horizons:
+    """:func:`horizons` with move blocking: ``Nu`` a tuple of block lengths.
+
+    ``B`` blocks (``2 <= B <= max(2, max_blocks)``, at most ``N``) of positive lengths
+    summing to at most ``N`` (a shorter sum is extended to ``N`` by the controller, as
+    MATLAB's).  Lengths that would be an integer ``Nu`` (ones, then the rest) are given
+    the rest to the first block instead, so that every draw with ``N > B`` blocks moves.
+    """
+    h = draw(horizons(model, max_N=max_N, max_Nu=max_blocks, max_No=max_No, min_N=min_N))
+    B = min(h.N, max(2, h.Nu))
+    total = draw(st.integers(B, h.N))
+    cuts = draw(st.lists(st.integers(1, total - 1), min_size=B - 1, max_size=B - 1, unique=True))
+    edges = [0, *sorted(cuts), total]
+    lengths = [b - a for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    if max(lengths[:-1]) == 1:  # ones, the last extended to N: an integer Nu
+        lengths = [1 + h.N - B] + [1] * (B - 1)
+    return Horizons(h.N, tuple(lengths), h.No)
+
+
+@st.composite
 def weights(draw: Any, ny: int, nu: int, *, per_channel: bool = True) -> Weights:
     """``Qy`` in ``[0.5, 2]`` and ``Qu`` in ``[0.05, 2]``, scalars or per-channel vectors.
 
@@ -260,6 +289,7 @@ def tunings(
     max_No: int = 2,
     max_radius: float = 0.9,
     settle: float | None = None,
+    blocked: bool = False,
 ) -> Tuning:
     """Horizons and weights whose unconstrained closed loop with ``model`` is stable.
 
@@ -267,11 +297,16 @@ def tunings(
     :func:`~ofmpc.testing.analysis.closed_loop_radius`).  A drawn ``Qu`` that does not
     stabilise is raised (x4, three times) before the draw is rejected.  With ``settle``,
     ``N`` is at least :func:`settling_horizon` ``(model, settle)`` (``max_N`` grows to it):
-    what offset-free tracking *with active limits* needs.
+    what offset-free tracking *with active limits* needs.  ``blocked`` draws move
+    blocking (:func:`blocked_horizons`).
     """
     min_N = 2 if settle is None else settling_horizon(model, settle)
     max_N = max(max_N, min_N)
-    h = draw(horizons(model, max_N=max_N, max_Nu=max_Nu, max_No=max_No, min_N=min_N))
+    if blocked:
+        h = draw(blocked_horizons(model, max_N=max_N, max_blocks=max_Nu, max_No=max_No,
+                                  min_N=min_N))
+    else:
+        h = draw(horizons(model, max_N=max_N, max_Nu=max_Nu, max_No=max_No, min_N=min_N))
     w = draw(weights(model.ny, model.nu))
     for attempt in range(4):
         Qu = w.Qu * 4.0**attempt
@@ -450,17 +485,20 @@ def scenarios(
     constant_signals: bool = False,
     settle: float | None = None,
     noise_filter: bool = False,
+    blocked: bool = False,
 ) -> Scenario:
     """Closed-loop set-ups: model, tuning, plant, reference, disturbances and limits.
 
     A stabilising tuning, a (mismatched) plant, reference and disturbances, and limits of the
     given ``kinds`` that allow every steady state the run passes through (and the start).
     ``settle`` is passed to :func:`tunings`. ``constant_signals`` draws constants instead of
-    piecewise-constant signals; ``noise_filter`` gives the model a noise filter ``T``.
+    piecewise-constant signals; ``noise_filter`` gives the model a noise filter ``T``;
+    ``blocked`` draws move blocking (:func:`blocked_horizons`).
     """
     model = draw(arx_models(ny=ny, nu=nu, max_order=max_order, max_delay=max_delay,
                             noise_filter=noise_filter))
-    tuning = draw(tunings(model, form=form, max_radius=max_radius, settle=settle))
+    tuning = draw(tunings(model, form=form, max_radius=max_radius, settle=settle,
+                          blocked=blocked))
     plant = draw(mismatched_plants(tuning.mpc(model), max_radius=max_radius)) if mismatch else model
     sig_steps = None if constant_signals else steps
     ref = draw(references(model.ny, sig_steps))
