@@ -129,7 +129,7 @@ def _driven(mpc, model, rng, w, K=8, scale=0.3):
     (np.ones((2, 2), dtype=int), "1-D sequence"),
     ("123", "an integer or a sequence"),
     (13, "1 <= Nu <= N = 12"),
-    (0, "1 <= Nu <= N = 12"),
+    (0, "expected an integer >= 1, found 0"),
 ])
 def test_bad_blocks_are_rejected_naming_nu(paper_model, bad, match):
     with pytest.raises(ConfigurationError, match=r"^Nu: .*" + match.replace("(", r"\(")):

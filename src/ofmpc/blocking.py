@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import positive_int
 from .exceptions import ConfigurationError, DimensionError
 
 __all__ = ["expand", "expansion", "resolve", "shift", "starts"]
@@ -72,7 +73,8 @@ def resolve(Nu: Any, N: int) -> tuple[int, ...]:
     if Nu is None:
         return (1,) * N
     if _is_int(Nu):
-        if not 1 <= Nu <= N:
+        Nu = positive_int(Nu, "Nu")
+        if Nu > N:
             raise ConfigurationError(f"Nu: expected 1 <= Nu <= N = {N}, found {Nu}")
         return (1,) * (int(Nu) - 1) + (N - int(Nu) + 1,)
     if isinstance(Nu, (str, bytes)) or not isinstance(Nu, (Sequence, np.ndarray)):
