@@ -276,3 +276,21 @@ def test_state_space_predictor_blocks(rng):
     b = Predictor(arx, 10, blocks)
     assert a.blocks == b.blocks == (1, 2, 7)
     np.testing.assert_allclose(a.G, b.G, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("daqp") is None, reason="daqp not installed")
+@pytest.mark.parametrize("form", FORMS)
+def test_fallback_applies_the_plan_shifted_by_one_sample(paper_model, form):
+    from .test_limits import Failing  # DAQP whose every 2nd solve reports an iteration limit
+
+    lim = Limits(du_min=-0.5, du_max=0.5, u_min=-5.0, u_max=5.0)
+    mpc = MPC(paper_model, N=12, Nu=[2, 1, 3, 4], limits=lim, solver=Failing(period=2),
+              fast_path=False, form=form)
+    mpc.step(0.0, 1.0)
+    assert mpc.last.path == "qp"
+    previous = mpc.last.plan.copy()
+    mpc.step(0.001, 1.0)
+    assert mpc.last.path == "fallback"
+    expected = blocking.shift(previous, mpc.predictor.blocks, 1, form)
+    np.testing.assert_allclose(mpc.last.plan, expected, rtol=0, atol=1e-12)  # clip: rounding
+    np.testing.assert_array_equal(expected[:-1], previous[1:])  # within the limits: no clip
