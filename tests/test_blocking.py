@@ -276,6 +276,13 @@ def test_state_space_predictor_blocks(rng):
     b = Predictor(arx, 10, blocks)
     assert a.blocks == b.blocks == (1, 2, 7)
     np.testing.assert_allclose(a.G, b.G, rtol=1e-9, atol=1e-12)
+    # a state-space controller with blocks and a rate limit, offset-free under mismatch
+    mpc = MPC(ss_model, N=20, Nu=[1, 2, 4, 8], Qu=0.1, limits=Limits(du_min=-0.3, du_max=0.3),
+              solver="daqp" if importlib.util.find_spec("daqp") else "qr")
+    plant = control.c2d(control.tf([1.2], [1.0, 1.3, 1.0]), 0.2)
+    traj = ofmpc.simulate(mpc, plant, 300, reference=1.0, input_disturbance=0.2)
+    assert mpc.last.plan.shape == (4, 1) and abs(traj.e[-1, 0]) < 1e-9
+    assert np.abs(np.diff(traj.u[:, 0], prepend=0.0)).max() <= 0.3 + 1e-12
 
 
 @pytest.mark.skipif(importlib.util.find_spec("daqp") is None, reason="daqp not installed")
