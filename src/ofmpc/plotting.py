@@ -425,8 +425,7 @@ def _plan(info: Any, plan: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
     Held after the last move; with move blocking, held within each block.
     """
     u_prev = np.asarray(info.u) - np.asarray(info.du)
-    predictor = getattr(info, "predictor", None) or getattr(
-        getattr(info, "_problem", None), "predictor", None)
+    predictor = getattr(info, "predictor", None)
     form = getattr(predictor, "form", "incremental")
     Nu, nu = plan.shape
     blocks = getattr(predictor, "blocks", None)
@@ -463,7 +462,7 @@ def _past(
             t_u, u, du = past.t[lo:k], past.u[lo:k], past.du[lo:k]
         t_end = np.append(t_u, k * dt)
         return t_y, y, t_end, _hold(u), t_end, _hold(du)
-    predictor = getattr(getattr(info, "_problem", None), "predictor", None)
+    predictor = getattr(info, "predictor", None)
     split = getattr(predictor, "split_history", None)
     if callable(split) and getattr(predictor, "n", None):
         y_hist, u_hist = split(np.asarray(info.history))  # most recent first
