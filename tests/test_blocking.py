@@ -301,3 +301,54 @@ def test_fallback_applies_the_plan_shifted_by_one_sample(paper_model, form):
     expected = blocking.shift(previous, mpc.predictor.blocks, 1, form)
     np.testing.assert_allclose(mpc.last.plan, expected, rtol=0, atol=1e-12)  # clip: rounding
     np.testing.assert_array_equal(expected[:-1], previous[1:])  # within the limits: no clip
+
+
+# -- the controller's face: Nu, blocks, state, hold, copies ---------------------------------
+def test_controller_reports_its_blocks_and_checks_restored_states(paper_model):
+    import copy
+    import pickle
+
+    mpc = MPC(paper_model, N=12, Nu=[1, 2, 3])
+    assert (mpc.Nu, mpc.blocks) == (3, (1, 2, 9))
+    assert "Nu=[1, 2, 9]" in repr(mpc)
+    assert MPC(paper_model, N=12, Nu=4).blocks == (1, 1, 1, 9)
+    assert "Nu=4," in repr(MPC(paper_model, N=12, Nu=4))
+    for k in range(5):
+        mpc.step(0.1 * k, 1.0)
+    state = mpc.state()
+    assert state["blocks"] == (1, 2, 9) and state["plan"].shape == (3,)
+    other = MPC(paper_model, N=12, Nu=[3, 2, 1])  # the same sizes, other blocks
+    before = other.state()
+    with pytest.raises(ConfigurationError, match=r"move blocks \[1, 2, 9\]; this one has "
+                                                 r"\[3, 2, 7\]"):
+        other.restore(state, same_model=False)
+    assert _same_state(other.state(), before)  # a rejected state changes nothing
+    older = {key: value for key, value in state.items() if key != "blocks"}  # saved before
+    twin = MPC(paper_model, N=12, Nu=[1, 2, 3])
+    twin.restore(older)
+    for made in (twin, copy.deepcopy(mpc), pickle.loads(pickle.dumps(mpc)), mpc.clone()):
+        assert made.blocks == (1, 2, 9)
+    u_twin, u_orig = twin.step(0.6, 1.0), copy.deepcopy(mpc).step(0.6, 1.0)
+    np.testing.assert_array_equal(u_twin, u_orig)
+
+
+def _same_state(a, b):
+    return all(np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k]
+               for k in a)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_hold_shifts_the_plan_by_one_sample(paper_model, form):
+    mpc = MPC(paper_model, N=12, Nu=[1, 2, 3], form=form)
+    mpc.step(0.0, 1.0)
+    plan = mpc.last.plan.copy()
+    mpc.hold(0.0)
+    np.testing.assert_array_equal(mpc.state()["plan"].reshape(3, 1),
+                                  blocking.shift(plan, mpc.blocks, 1, form))
+
+
+def test_adaptive_controller_takes_blocks(paper_model):
+    amc = ofmpc.AdaptiveMPC(paper_model, N=12, Nu=[1, 2, 3], Qu=0.1)
+    assert amc.Nu == 3
+    traj = ofmpc.simulate(amc, paper_model, 150, reference=1.0)
+    assert amc.mpc.blocks == (1, 2, 9) and abs(traj.e[-1, 0]) < 1e-6

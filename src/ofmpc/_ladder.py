@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from . import blocking
 from .solvers import Backend, Solution, Status
 
 if TYPE_CHECKING:
@@ -134,12 +135,13 @@ class QPSteps:
         return z
 
     def _shifted(self, v: np.ndarray) -> np.ndarray:
-        """The plan ``v`` shifted by one move (last move: zero increment / held amplitude)."""
-        nu, nv = self.predictor.nu, self.problem.nv
-        out = v.copy()
-        out[:-nu] = v[nu:nv]
-        out[-nu:] = 0.0 if self.predictor.form == "incremental" else v[nv - nu : nv]
-        return out
+        """The plan ``v`` shifted by one sample: :func:`ofmpc.blocking.shift`.
+
+        One move (last move: zero increment / held amplitude); with move blocking, the
+        per-sample plan shifted and re-aggregated to the blocks, i.e. shifted by one block.
+        """
+        P = self.predictor
+        return blocking.shift(v, getattr(P, "blocks", (1,) * P.Nu), P.nu, P.form)
 
     def _fallback(self, u_prev: np.ndarray, sol: Solution, solve_time: float) -> Outcome:
         """The documented fallback: the previous plan shifted by one move.

@@ -59,10 +59,12 @@ class Persistence:
 
         ``history`` (the past outputs and inputs, layout of :class:`~ofmpc.Predictor`),
         ``primed`` (a measurement has been seen), ``plan`` (the last plan, used for the
-        warm start and the fallback), ``k`` (the step counter), and ``form`` and ``shape``
-        to check the controller it is restored into.  A QP solver's own internal data
-        (duals, working set) are not part of it: after a restore the next QP plan agrees
-        with the original's to the solver's tolerance (bit for bit on the QR paths).
+        warm start and the fallback; one move per block and input with move blocking),
+        ``k`` (the step counter), and ``form``, ``shape`` and ``blocks`` (the move blocks,
+        :mod:`ofmpc.blocking`) to check the controller it is restored into.  A QP
+        solver's own internal data (duals, working set) are not part of it: after a
+        restore the next QP plan agrees with the original's to the solver's tolerance
+        (bit for bit on the QR paths).
         """
         return {
             "history": self._h.copy(),
@@ -71,8 +73,13 @@ class Persistence:
             "k": self.k,
             "form": self.predictor.form,
             "shape": (self.predictor.history_size, self.problem.nv),
+            "blocks": self._blocks(),
             "fingerprint": self._fingerprint,
         }
+
+    def _blocks(self) -> tuple[int, ...]:
+        P = self.predictor
+        return tuple(getattr(P, "blocks", (1,) * (P.Nu - 1) + (P.N - P.Nu + 1,)))
 
     def restore(self, state: dict[str, Any], *, same_model: bool = True) -> None:
         """Continue from a :meth:`state` of a controller with the same configuration.
@@ -91,6 +98,7 @@ class Persistence:
             shape = tuple(state["shape"])
             primed, k, form = state["primed"], state["k"], state["form"]
             fingerprint = state["fingerprint"]
+            blocks = state["blocks"] if "blocks" in state else None  # older states: none
         except (KeyError, TypeError) as exc:
             raise ConfigurationError(
                 f"state: expected a dict from MPC.state(), found {reprlib.repr(state)}"
@@ -100,6 +108,11 @@ class Persistence:
                 f"state: made by a controller of another configuration (form {form!r}, "
                 f"history/plan sizes {shape}); expected form {self.predictor.form!r}, "
                 f"sizes {expected}"
+            )
+        if blocks is not None and tuple(blocks) != self._blocks():
+            raise ConfigurationError(
+                f"state: made by a controller with the move blocks {list(blocks)}; this one "
+                f"has {list(self._blocks())} (a plan means nothing over other blocks)"
             )
         if same_model and fingerprint != self._fingerprint:
             raise ConfigurationError(

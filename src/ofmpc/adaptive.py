@@ -45,6 +45,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from . import blocking
 from ._validation import as_float_array, from_control_hint, is_control_system, positive_int
 from .controller import MPC, StepInfo
 from .exceptions import ConfigurationError, MeasurementError
@@ -165,7 +166,7 @@ class AdaptiveMPC:
         ``qp_solver``, ``solver_options``, ``fast_path``, ...).
     """
 
-    def __init__(self, model: ARXModel | None = None, N: int = 10, Nu: int | None = None,
+    def __init__(self, model: ARXModel | None = None, N: int = 10, Nu: Any = None,
                  No: int = 0, Qy: Any = 1.0, Qu: Any = 0.1, *, order: int | None = None,
                  ny: int | None = None, nu: int | None = None, dt: float | None = None,
                  forgetting: float = 0.99, p0: float | None = None,
@@ -256,7 +257,9 @@ class AdaptiveMPC:
     @property
     def Nu(self) -> int:
         """Control horizon: the inner controller's, or the one it will be built with."""
-        return self.mpc.Nu if self.mpc is not None else int(self._mpc_args["Nu"] or self.N)
+        if self.mpc is not None:
+            return self.mpc.Nu
+        return len(blocking.resolve(self._mpc_args["Nu"], self.N))  # moves or blocks
 
     # -- the step -------------------------------------------------------------------------
     def step(self, y: Any, w: Any, *, u_applied: Any = None, time_limit: float | None = None

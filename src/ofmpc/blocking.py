@@ -149,10 +149,13 @@ def shift(v: Any, blocks: Sequence[int], nu: int, form: str = "incremental") -> 
     this is the shift by one move.  Same shape as ``v``.
     """
     arr = np.asarray(v, dtype=float)
-    plan = _plan(arr, blocks, nu)
-    out = np.empty_like(plan)
-    out[:-1] = plan[1:]
-    out[-1] = 0.0 if form == "incremental" else plan[-1]
+    nv = len(blocks) * nu
+    if arr.shape != (nv,):  # the controller's flat plan skips the general check
+        _plan(arr, blocks, nu)
+    flat = arr.reshape(nv)
+    out = np.empty(nv)
+    out[:-nu] = flat[nu:]
+    out[-nu:] = 0.0 if form == "incremental" else flat[-nu:]
     return out.reshape(arr.shape)
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -54,7 +55,11 @@ class MPC(Configurable, Persistence, Stepping):
     N, Nu, No
         Prediction, control and initial-insensitivity horizons: outputs ``y_{k+No+1} ..
         y_{k+N}`` are weighted, ``Nu`` moves are free (``du = 0`` after them).
-        ``1 <= Nu <= N`` (default ``Nu = N``), ``0 <= No < N``.
+        ``1 <= Nu <= N`` (default ``Nu = N``), ``0 <= No < N``.  ``Nu`` may also be a
+        list of block lengths (move blocking, MATLAB's ``ControlHorizon`` vector): the
+        input changes only at the start of each block and is held within it, the last
+        block extended to ``N`` (:mod:`ofmpc.blocking`); :attr:`Nu` is then the number
+        of blocks and :attr:`blocks` their lengths.
     Qy, Qu
         Output and input weights as *least-squares factors* (they multiply residuals):
         ``J = ||Qy (y_hat - w)||^2 + ||Qu du||^2`` (eq. (24)-(26)), so the QP Hessian is
@@ -91,7 +96,7 @@ class MPC(Configurable, Persistence, Stepping):
         self,
         model: ARXModel,
         N: int = 10,
-        Nu: int | None = None,
+        Nu: int | Sequence[int] | None = None,
         No: int = 0,
         Qy: Any = 1.0,
         Qu: Any = 0.1,
@@ -171,8 +176,20 @@ class MPC(Configurable, Persistence, Stepping):
 
     @property
     def Nu(self) -> int:
-        """The control horizon: ``Nu`` moves are free (``du = 0`` after them)."""
+        """The control horizon: ``Nu`` moves are free (``du = 0`` after them).
+
+        With move blocking, the number of blocks (one move per block and input).
+        """
         return self.predictor.Nu
+
+    @property
+    def blocks(self) -> tuple[int, ...]:
+        """The move blocks' lengths, summing to ``N`` (:mod:`ofmpc.blocking`).
+
+        An integer ``Nu`` is ``Nu - 1`` blocks of one sample and a last one to ``N``.
+        """
+        return tuple(getattr(self.predictor, "blocks", (1,) * (self.Nu - 1) + (
+            self.N - self.Nu + 1,)))
 
     @property
     def No(self) -> int:
@@ -376,9 +393,14 @@ class MPC(Configurable, Persistence, Stepping):
 
         return review(self, w)
 
+    def _nu_repr(self) -> str:
+        """``Nu`` as given: the number of moves, or the blocks with move blocking."""
+        blocks = self.blocks
+        return str(self.Nu) if max(blocks[:-1], default=1) == 1 else str(list(blocks))
+
     def __repr__(self) -> str:
         return (
-            f"MPC(form={self.form!r}, N={self.N}, Nu={self.Nu}, No={self.No}, "
+            f"MPC(form={self.form!r}, N={self.N}, Nu={self._nu_repr()}, No={self.No}, "
             f"ny={self.ny}, nu={self.nu}, solver={self.solver_name!r})"
         )
 

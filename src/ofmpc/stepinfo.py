@@ -151,10 +151,11 @@ class StepInfo:
 
     @property
     def plan(self) -> np.ndarray:
-        """The optimised plan, shape ``(Nu, nu)``.
+        """The optimised plan, shape ``(Nu, nu)``: one row per move.
 
-        Increments (incremental form) or amplitudes (positional form); after a fallback,
-        the plan actually applied.
+        With move blocking, one row per block (``Nu`` blocks; :func:`ofmpc.blocking.expand`
+        gives the per-sample plan).  Increments (incremental form) or amplitudes
+        (positional form); after a fallback, the plan actually applied.
         """
         P = self.data
         return self.z[: P.nv].reshape(P.predictor.Nu, P.predictor.nu)
