@@ -148,15 +148,15 @@ def shift(v: Any, blocks: Sequence[int], nu: int, form: str = "incremental") -> 
     block, the last block a zero move / the held amplitude.  For ``blocks = [1] * N``
     this is the shift by one move.  Same shape as ``v``.
     """
-    arr = np.asarray(v, dtype=float)
     nv = len(blocks) * nu
-    if arr.shape != (nv,):  # the controller's flat plan skips the general check
-        _plan(arr, blocks, nu)
-    flat = arr.reshape(nv)
+    flat = v if type(v) is np.ndarray and v.shape == (nv,) else None  # the controller's
+    arr = np.asarray(v, dtype=float) if flat is None else flat
+    if flat is None:
+        flat = _plan(arr, blocks, nu).reshape(nv)
     out = np.empty(nv)
     out[:-nu] = flat[nu:]
     out[-nu:] = 0.0 if form == "incremental" else flat[-nu:]
-    return out.reshape(arr.shape)
+    return out if arr.ndim == 1 else out.reshape(arr.shape)
 
 
 def _plan(v: Any, blocks: Sequence[int], nu: int) -> np.ndarray:
