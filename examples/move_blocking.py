@@ -61,6 +61,28 @@ for Nu in (16, [1, 1, 2, 4, 8], 5):
     fig.savefig(args.out / f"blocking_{mpc.Nu}.png", dpi=110)
 
 # %%
+# Every step a QP: the backends on the three horizons
+# ---------------------------------------------------
+# ``fast_path=False`` solves a QP at every step; the medians of the per-step fastest of
+# five identical runs.
+backends = [b for b in ("daqp", "osqp", "clarabel", "proxsuite")
+            if b in ofmpc.available_backends()]
+print(f"{'backend':>10}  " + "  ".join(f"{str(Nu):>16}" for Nu in (16, [1, 1, 2, 4, 8], 5))
+      + "   (median step [us], a QP every step)")
+for backend in backends:
+    cells = []
+    for Nu in (16, [1, 1, 2, 4, 8], 5):
+        mpc = ofmpc.MPC(model, N=30, Nu=Nu, Qu=0.1, limits=limits, solver=backend,
+                        fast_path=False)
+        times = []
+        for _ in range(5):
+            mpc.reset()
+            times.append(ofmpc.simulate(mpc, plant, args.steps, reference=reference,
+                                        input_disturbance=load).step_time)
+        cells.append(f"{np.median(np.min(times, axis=0)) * 1e6:16.1f}")
+    print(f"{backend:>10}  " + "  ".join(cells))
+
+# %%
 # The plan of a blocked controller
 # --------------------------------
 # ``mpc.last.plan`` has one row per block; :func:`ofmpc.blocking.expand` gives the
