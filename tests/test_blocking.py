@@ -352,3 +352,28 @@ def test_adaptive_controller_takes_blocks(paper_model):
     assert amc.Nu == 3
     traj = ofmpc.simulate(amc, paper_model, 150, reference=1.0)
     assert amc.mpc.blocks == (1, 2, 9) and abs(traj.e[-1, 0]) < 1e-6
+
+
+def test_review_counts_block_moves_past_the_dead_time():
+    model = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0, 0, 0, 0, 0, 0, 0.0047, 0.0044], dt=0.1)
+
+    def finding(Nu):
+        review = MPC(model, N=10, Nu=Nu).review()
+        return next(f for f in review.findings if f.name == "control_horizon_vs_dead_time")
+
+    late = finding([2, 3, 4])  # blocks start at 0, 2, 5; moves from 4 on act after y_(k+10)
+    assert late.severity == "warning" and "the last 1 block move(s)" in late.message
+    assert finding([2, 2]).severity == "info"
+    assert finding(3).message == "Nu = 3 <= N - dead time = 4"  # an integer Nu as before
+
+
+def test_linear_law_of_a_blocked_controller_reproduces_its_moves(paper_model):
+    control = pytest.importorskip("control")
+    from ofmpc.lti import linear_law, model_system
+
+    mpc = MPC(paper_model, N=30, Nu=[1, 1, 2, 4, 8], Qu=0.1)
+    loop = control.feedback(model_system(mpc) * linear_law(mpc), np.vstack([0.0, 1.0]),
+                            sign=+1)[:, 0]
+    traj = ofmpc.simulate(mpc, paper_model, 100, reference=1.0)
+    step = control.step_response(loop, np.arange(100) * 0.1).outputs
+    np.testing.assert_allclose(traj.y_true[:, 0], step, atol=1e-9)
