@@ -377,3 +377,19 @@ def test_linear_law_of_a_blocked_controller_reproduces_its_moves(paper_model):
     traj = ofmpc.simulate(mpc, paper_model, 100, reference=1.0)
     step = control.step_response(loop, np.arange(100) * 0.1).outputs
     np.testing.assert_allclose(traj.y_true[:, 0], step, atol=1e-9)
+
+
+def test_step_figure_holds_the_plan_within_blocks(paper_model):
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ofmpc.plotting import plot_step
+
+    mpc = MPC(paper_model, N=12, Nu=[1, 2, 3], Qu=0.1)
+    mpc.step(0.0, 1.0)
+    fig = plot_step(mpc)
+    line = next(ln for ln in fig.axes[1].get_lines() if ln.get_label() == "u(t) plan")
+    u = np.cumsum(mpc.last.plan[:, 0])  # the block amplitudes (u_prev = 0)
+    np.testing.assert_allclose(line.get_ydata()[:13], np.repeat(u, [1, 2, 10]), rtol=1e-12)
+    matplotlib.pyplot.close(fig)
