@@ -205,9 +205,9 @@ def test_unconstrained_plan_equals_lstsq_of_block_constant_inputs(rng, form, ny,
     np.testing.assert_allclose(plan.ravel(), ref, rtol=1e-9, atol=1e-10)
     first = ref[:nu] if form == "positional" else U[-1] + ref[:nu]
     np.testing.assert_allclose(mpc.last.u, first, rtol=1e-9, atol=1e-10)
-    # the explicit law agrees too
-    gain = mpc.unconstrained_gain()
-    assert gain.shape[0] == len(blocks) * nu
+    # the explicit law v = K [w; h_k] agrees too
+    d = np.concatenate([w, mpc.last.history])
+    np.testing.assert_allclose(mpc.unconstrained_gain() @ d, ref, rtol=1e-8, atol=1e-9)
 
 
 LIMITS = {"du_min": -0.15, "du_max": 0.12, "u_min": -0.4, "u_max": 0.35}
