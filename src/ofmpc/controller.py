@@ -332,7 +332,8 @@ class MPC(Configurable, Persistence, Stepping):
         Use it when a step was rejected and no valid measurement is at hand.  ``y`` (if
         given and valid) enters the output history; otherwise the last measured output is
         assumed unchanged for this sample.  The input history shifts as after a step with
-        ``du = 0``, the plan is shifted by one move (for a later fallback), ``last`` has
+        ``du = 0``, the plan is shifted by one sample (:func:`ofmpc.blocking.shift`: one
+        move, or one block with move blocking; for a later fallback), ``last`` has
         ``path == "hold"``.  Before the first measurement, ``hold(y)`` starts at rest from
         ``y`` as :meth:`step` would, and ``hold()`` leaves the controller unprimed.
 
