@@ -1,6 +1,6 @@
 """ofmpc: constrained, offset-free model predictive control on QP solvers."""
 
-from . import signals, solvers
+from . import blocking, signals, solvers
 from .adaptive import AdaptiveMPC, AdaptiveStepInfo, Excitation
 from .controller import MPC, StepInfo
 from .exceptions import (
@@ -39,6 +39,7 @@ __all__ = [
     "StepInfo",
     "Trajectory",
     "signals",
+    "blocking",
     "simulate",
     "BackendNotAvailable",
     "ConfigurationError",

@@ -11,6 +11,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from .. import blocking
 from ..exceptions import ConfigurationError
 from ..lti import loop_margins
 from ..models import ARXModel
@@ -225,6 +226,16 @@ def _control_horizon(c: Context) -> Outcome:
     useful = c.mpc.N - dmin
     if useful <= 0:
         return "info", "no move acts within N (see horizon_vs_dead_time)", float(Nu)
+    blocks = getattr(c.mpc.predictor, "blocks", (1,) * Nu)
+    if max(blocks[:-1], default=1) > 1:  # move blocking: the moves start at the block starts
+        late = int(np.count_nonzero(blocking.starts(blocks) >= useful))
+        name = f"Nu = {list(blocks)} ({Nu} blocks)"
+        if late:
+            return "warning", (
+                f"{name}: the last {late} block move(s) act after y_(k+N) (dead time "
+                f"{dmin}) and stay zero; expected blocks starting before N - dead time "
+                f"= {useful}"), float(Nu)
+        return "info", f"{name}: every block starts before N - dead time = {useful}", float(Nu)
     if Nu > useful:
         msg = (
             f"Nu = {Nu}: the last {Nu - useful} move(s) act after y_(k+N) "
