@@ -8,6 +8,22 @@ Sign convention as the paper:
 
 with ``A_i`` of shape ``(ny, ny)`` and ``B_i`` of shape ``(ny, nu)``.  SISO is MIMO with
 ``ny = nu = 1``; ``nu > ny`` (over-actuated systems) is allowed.
+
+Measured disturbances
+---------------------
+A model may also have ``nd`` *measured disturbances* ``v`` (a feed flow, an ambient
+temperature: signals that are measured but not manipulated), entering as the inputs do:
+
+.. math::
+
+    y_k = \sum_{i=1}^{n} B_i u_{k-i} + \sum_{i=1}^{n} B^v_i v_{k-i}
+          - \sum_{i=1}^{n} A_i y_{k-i}
+
+with ``Bv_i`` of shape ``(ny, nd)`` (``bv=`` / ``Bv=``), no direct feedthrough (as for
+``u``: ``v_k`` is measured with ``y_k`` and first moves ``y_{k+1}``).  The name follows the
+state-space ``Bv`` (:class:`~ofmpc.statespace.StateSpaceModel`); ``C`` is not used because
+it already means the noise polynomial of the CARIMA model (this model's ``T``) and the
+output matrix of a state-space model.
 """
 
 from __future__ import annotations
@@ -50,6 +66,13 @@ class ARXModel:
     time_unit
         Unit of ``dt`` and of time in figures (``"s"`` by default; ``"min"``, ``"ms"``,
         ...).  The library never converts it: signals of time are evaluated in it.
+    bv, Bv
+        Measured-disturbance coefficients (see the module docstring): SISO ``bv`` a 1-D
+        vector ``[bv_1, ..., bv_m]`` (one disturbance), MIMO ``Bv`` matrices
+        ``[Bv_1, ..., Bv_m]`` (each ``ny x nd``) or an array ``(m, ny, nd)``.  Default: no
+        measured disturbance (``nd = 0``).
+    disturbance_names
+        Names of the ``nd`` measured disturbances (default ``v1, v2, ...``).
     T
         Noise filter (the observer or *T polynomial* of GPC) ``[1, t_1, ..., t_m]``, the
         coefficients of :math:`T(z^{-1}) = 1 + t_1 z^{-1} + \dots + t_m z^{-m}`, stable
@@ -88,8 +111,11 @@ class ARXModel:
         output_names: Sequence[str] | None = None,
         time_unit: str = "s",
         T: Sequence[float] | np.ndarray | None = None,
+        bv: Sequence[float] | np.ndarray | None = None,
+        Bv: Any = None,
+        disturbance_names: Sequence[str] | None = None,
     ) -> None:
-        for value in (a, b, A, B):
+        for value in (a, b, A, B, bv, Bv):
             if is_control_system(value):
                 raise ConfigurationError(f"ARXModel: {from_control_hint(value)}")
         siso = a is not None or b is not None
@@ -119,13 +145,17 @@ class ARXModel:
             )
         if not np.any(B_arr):
             raise ConfigurationError("B: all input coefficients are zero; the input has no effect")
-        n = max(A_arr.shape[0], B_arr.shape[0])
+        Bv_arr = _disturbance_matrices(bv, Bv, siso, ny)
+        n = max(A_arr.shape[0], B_arr.shape[0], Bv_arr.shape[0])
         self.A = _pad(A_arr, n)
         self.B = _pad(B_arr, n)
-        self.A.setflags(write=False)
-        self.B.setflags(write=False)
+        self.Bv = _pad(Bv_arr, n)
+        for mat in (self.A, self.B, self.Bv):
+            mat.setflags(write=False)
         self.dt = positive_float(dt, "dt")
         self.input_names = channel_names(input_names, self.nu, "u", "input_names")
+        self.disturbance_names = channel_names(disturbance_names, self.nd, "v",
+                                               "disturbance_names")
         self.output_names = channel_names(output_names, self.ny, "y", "output_names")
         if not isinstance(time_unit, str) or not time_unit.strip():
             raise ConfigurationError(
@@ -147,6 +177,8 @@ class ARXModel:
         output_names: Sequence[str] | None = None,
         time_unit: str = "s",
         T: Sequence[float] | np.ndarray | None = None,
+        disturbance_inputs: Sequence[int] | None = None,
+        disturbance_names: Sequence[str] | None = None,
     ) -> ARXModel:
         """Convert a python-control ``TransferFunction`` or ``StateSpace``.
 
@@ -159,20 +191,36 @@ class ARXModel:
         coefficient.  ``input_names``, ``output_names``, ``time_unit`` and ``T`` are as
         in :class:`ARXModel`; names default to the system's own signal names when
         python-control has non-default ones.
+
+        ``disturbance_inputs`` lists the inputs of ``sys`` (0-based indices) that are
+        measured disturbances ``v`` rather than manipulated inputs: their columns become
+        ``Bv`` (in the order given), the others ``B``.  The whole system is sampled at
+        once, so ``delay`` (one per input of ``sys``, or per element) covers them too and
+        every output row keeps one common denominator.  The zero-order hold assumes
+        ``v`` constant between samples, as it is for ``u``: exact for a disturbance that
+        moves in steps at the samples (a step of the feed flow), an approximation of the
+        order of ``dt`` times its rate of change otherwise.
         """
         from .conversion import arx_from_control
 
         A, B, sample = arx_from_control(sys, dt=dt, delay=delay)
-        if input_names is None:
-            input_names = _control_names(sys, "input_labels", "u")
+        labels = _control_names(sys, "input_labels", "u")
+        dist = _disturbance_columns(disturbance_inputs, B.shape[2])
+        manip = [j for j in range(B.shape[2]) if j not in dist]
+        if input_names is None and labels is not None:
+            input_names = [labels[j] for j in manip]
+        if disturbance_names is None and labels is not None and dist:
+            disturbance_names = [labels[j] for j in dist]
         if output_names is None:
             output_names = _control_names(sys, "output_labels", "y")
         return cls(
             A=A,
-            B=B,
+            B=B[:, :, manip],
+            Bv=B[:, :, dist] if dist else None,
             dt=sample,
             input_names=input_names,
             output_names=output_names,
+            disturbance_names=disturbance_names,
             time_unit=time_unit,
             T=T,
         )
@@ -184,7 +232,7 @@ class ARXModel:
         the T-filtered predictor (:class:`~ofmpc.Predictor`).
         """
         return ARXModel(A=np.array(self.A), B=np.array(self.B), dt=self.dt, **self.metadata(),
-                        T=T)
+                        T=T, **self._disturbances())
 
     def with_delay(self, delay: int | Sequence[int]) -> ARXModel:
         """The same model with ``delay`` extra samples of input dead time (per input or all)."""
@@ -195,7 +243,21 @@ class ARXModel:
         for j, dj in enumerate(d):
             B[dj : dj + self.n, :, j] = self.B[:, :, j]
         return ARXModel(A=np.array(self.A), B=B, dt=self.dt, **self.metadata(),
+                        T=self.T, **self._disturbances())
+
+    def without_disturbances(self) -> ARXModel:
+        """The same model without its measured disturbances (``Bv`` dropped, ``nd = 0``).
+
+        A controller of it has no feedforward: the disturbance's effect is then met by
+        the feedback alone (for comparisons, as in ``examples/wood_berry_feedforward.py``).
+        """
+        return ARXModel(A=np.array(self.A), B=np.array(self.B), dt=self.dt, **self.metadata(),
                         T=self.T)
+
+    def _disturbances(self) -> dict[str, Any]:
+        if not self.nd:
+            return {}
+        return {"Bv": np.array(self.Bv), "disturbance_names": self.disturbance_names}
 
     def metadata(self) -> dict[str, Any]:
         """``input_names``, ``output_names`` and ``time_unit`` as keyword arguments.
@@ -226,6 +288,11 @@ class ARXModel:
         return int(self.B.shape[2])
 
     @property
+    def nd(self) -> int:
+        """Number of measured disturbances ``v`` (0 without them)."""
+        return int(self.Bv.shape[2])
+
+    @property
     def a(self) -> np.ndarray:
         """SISO denominator coefficients ``[a_1, ..., a_n]``."""
         self._require_siso("a")
@@ -236,6 +303,25 @@ class ARXModel:
         """SISO numerator coefficients ``[b_1, ..., b_n]``."""
         self._require_siso("b")
         return self.B[:, 0, 0].copy()
+
+    @property
+    def bv(self) -> np.ndarray:
+        """SISO measured-disturbance coefficients ``[bv_1, ..., bv_n]`` (one disturbance)."""
+        if self.ny != 1 or self.nd != 1:
+            raise ConfigurationError(
+                "bv: defined for one output and one measured disturbance; use .Bv"
+            )
+        return self.Bv[:, 0, 0].copy()
+
+    def disturbance_dcgain(self) -> np.ndarray:
+        """Steady-state gain ``(I + sum A_i)^{-1} sum Bv_i`` of ``v``, shape ``(ny, nd)``."""
+        den = np.eye(self.ny) + self.A.sum(axis=0)
+        try:
+            return np.linalg.solve(den, self.Bv.sum(axis=0))
+        except np.linalg.LinAlgError as exc:
+            raise IllPosedProblemError(
+                "disturbance_dcgain: I + sum A_i is singular (integrating model)"
+            ) from exc
 
     def _require_siso(self, what: str) -> None:
         if self.ny != 1 or self.nu != 1:
@@ -271,41 +357,51 @@ class ARXModel:
         u: Any,
         y_past: Any = None,
         u_past: Any = None,
+        *,
+        v: Any = None,
+        v_past: Any = None,
     ) -> np.ndarray:
         """Open-loop response ``y_0 .. y_{T-1}`` to inputs ``u_0 .. u_{T-1}``.
 
         ``y_k`` uses ``u_{k-1}, ..., u_{k-n}`` (no direct feedthrough).  ``y_past`` and
         ``u_past`` hold the ``n`` samples before ``k = 0``, oldest first (shape
-        ``(n, ny)`` and ``(n, nu)``, zeros by default).
+        ``(n, ny)`` and ``(n, nu)``, zeros by default).  ``v`` (shape ``(T, nd)``) and
+        ``v_past`` (``(n, nd)``) are the measured disturbances, as ``u`` (zeros by
+        default).
 
         Returns
         -------
         y : ndarray, shape ``(T, ny)``
         """
-        n, ny, nu = self.n, self.ny, self.nu
-        u_arr = as_float_array(u, "u")
-        if u_arr.ndim == 1 and nu == 1:
-            u_arr = u_arr[:, None]
-        if u_arr.ndim != 2 or u_arr.shape[1] != nu:
-            raise DimensionError(f"u: expected shape (T, {nu}), found {u_arr.shape}")
+        n, ny, nu, nd = self.n, self.ny, self.nu, self.nd
+        u_arr = _samples(u, nu, "u")
+        T = u_arr.shape[0]
+        v_arr = np.zeros((T, nd)) if v is None else _samples(v, nd, "v")
+        if v_arr.shape[0] != T:
+            raise DimensionError(f"v: expected {T} samples as u, found {v_arr.shape[0]}")
         yp = _past(y_past, (n, ny), "y_past")
         up = _past(u_past, (n, nu), "u_past")
-        T = u_arr.shape[0]
+        vp = _past(v_past, (n, nd), "v_past")
         ys = np.vstack([yp, np.zeros((T, ny))])
         us = np.vstack([up, u_arr])
+        vs = np.vstack([vp, v_arr])
         for k in range(T):
             kk = k + n
             acc = np.zeros(ny)
             for i in range(1, n + 1):
-                acc += self.B[i - 1] @ us[kk - i] - self.A[i - 1] @ ys[kk - i]
+                acc += (self.B[i - 1] @ us[kk - i] + self.Bv[i - 1] @ vs[kk - i]
+                        - self.A[i - 1] @ ys[kk - i])
             ys[kk] = acc
         return ys[n:]
 
     def __repr__(self) -> str:
         tail = f", T={self.T.tolist()}" if self.T.size > 1 else ""
-        if self.ny == self.nu == 1:
-            return f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}, dt={self.dt}{tail})"
-        return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}, dt={self.dt}{tail})"
+        if self.ny == self.nu == 1 and self.nd <= 1:
+            dist = f", bv={self.bv.tolist()}" if self.nd else ""
+            return (f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}{dist}, dt={self.dt}"
+                    f"{tail})")
+        dist = f", nd={self.nd}" if self.nd else ""
+        return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}{dist}, dt={self.dt}{tail})"
 
 
 def noise_filter(T: Any) -> np.ndarray:
@@ -367,6 +463,62 @@ def _control_names(sys: Any, attr: str, prefix: str) -> list[str] | None:
     if not labels or all(lab == f"{prefix}[{j}]" for j, lab in enumerate(labels)):
         return None
     return [str(lab) for lab in labels]
+
+
+def _disturbance_matrices(bv: Any, Bv: Any, siso: bool, ny: int) -> np.ndarray:
+    """The ``Bv`` coefficients as an ``(m, ny, nd)`` array (``nd = 0`` when none are given)."""
+    if bv is not None and Bv is not None:
+        raise ConfigurationError("ARXModel: give either bv= (SISO) or Bv= (MIMO), not both")
+    if bv is not None and not siso:
+        raise ConfigurationError("bv: the SISO form goes with a=/b=; with A=/B= give Bv=")
+    if Bv is not None and siso:
+        raise ConfigurationError("Bv: the MIMO form goes with A=/B=; with a=/b= give bv=")
+    if bv is not None:
+        arr = finite(_coefficients(bv, "bv"), "bv").reshape(-1, 1, 1)
+    elif Bv is not None:
+        arr = finite(_matrices(Bv, "Bv"), "Bv")
+        if arr.shape[1] != ny or arr.shape[2] == 0:
+            raise DimensionError(
+                f"Bv: each Bv_i must have ny = {ny} rows (as A_i) and nd >= 1 columns, found "
+                f"shape {arr.shape[1:]}"
+            )
+    else:
+        return np.zeros((1, ny, 0))
+    name = "bv" if bv is not None else "Bv"
+    if not np.any(arr):
+        raise ConfigurationError(
+            f"{name}: all measured-disturbance coefficients are zero (no effect); leave "
+            f"{name} out for a model without measured disturbances"
+        )
+    return arr
+
+
+def _disturbance_columns(which: Any, total: int) -> list[int]:
+    """Validated ``disturbance_inputs``: distinct input indices, leaving one input at least."""
+    if which is None:
+        return []
+    items = [which] if isinstance(which, (int, np.integer)) else list(which)
+    for j in items:
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < total:
+            raise ConfigurationError(
+                f"disturbance_inputs: expected indices of the system's inputs (0 .. "
+                f"{total - 1}), found {which!r}"
+            )
+    if len(set(items)) != len(items) or len(items) >= total:
+        raise ConfigurationError(
+            f"disturbance_inputs: expected distinct indices leaving at least one manipulated "
+            f"input of the {total}, found {which!r}"
+        )
+    return [int(j) for j in items]
+
+
+def _samples(value: Any, size: int, name: str) -> np.ndarray:
+    arr = as_float_array(value, name)
+    if arr.ndim == 1 and size == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] != size:
+        raise DimensionError(f"{name}: expected shape (T, {size}), found {arr.shape}")
+    return arr
 
 
 def _past(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:

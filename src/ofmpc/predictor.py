@@ -53,6 +53,14 @@ with ``p = max(n, m)``, ``q = max(n - 1, m)``; ``y^f_k`` and ``u^f_{k-1}`` are l
 it (``y^f_k = y_k - sum_i t_i y^f_{k-i}``), so ``M`` folds them in and an input applied
 other than commanded (``u_applied``) enters the filter exactly.  ``T = [1]`` is the
 predictor above, bit for bit.
+
+Measured disturbances
+---------------------
+A model with measured disturbances ``v`` (``Bv``) appends their slots to the history
+(``v_k, ..., v_{k-n}``, and their filtered values with ``T``) and the columns of ``M``
+for them, so ``f = M h`` holds ``v`` at its measured ``v_k``; :meth:`Predictor.measure`
+takes ``v=`` and :meth:`Predictor.preview_response` gives the extra free response of a
+preview of future ``v``.  See :mod:`ofmpc.disturbance`.
 """
 
 from __future__ import annotations
@@ -61,6 +69,7 @@ from typing import Literal
 
 import numpy as np
 
+from . import disturbance as _dist
 from ._validation import MAX_ABS, positive_int
 from .exceptions import ConfigurationError, IllPosedProblemError
 from .models import ARXModel
@@ -114,6 +123,8 @@ class Predictor:
         self._q = max(n - 1, m) if m else 0  # filtered past inputs u^f_{k-2} .. u^f_{k-q-1}
         self.history_size = self.raw_size + self._p * ny + self._q * nu
         self._o = (n + 1) * ny  # where the inputs start in the history
+        self.nd = int(getattr(model, "nd", 0))  # measured disturbances (module docstring)
+        self._vo = self.history_size  # where their slots start
         self.nv = self.Nu * nu
         eye_h = np.eye(self.history_size)
         y_hist, u_hist = self.split_history(eye_h)
@@ -133,7 +144,11 @@ class Predictor:
                 f"N: the predictions over N = {self.N} steps overflow (the model is unstable, "
                 f"largest |pole| = {rho:.4g}); expected a shorter N or a stable model"
             )
-        for mat in (self.M, self.G):
+        if self.nd:  # the v slots come last (ofmpc.disturbance)
+            self.M = np.hstack([self.M, _dist.free_response_columns(self)])
+            self.history_size = self.M.shape[1]
+        self.Pv = _dist.preview_map(self) if self.nd else np.zeros((self.N * ny, 0))
+        for mat in (self.M, self.G, self.Pv):
             mat.setflags(write=False)
 
     # -- history --------------------------------------------------------------------
@@ -145,16 +160,18 @@ class Predictor:
         u_hist = h[(n + 1) * ny : self.raw_size].reshape((n, nu) + tail)
         return y_hist, u_hist
 
-    def steady_history(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def steady_history(self, y: np.ndarray, u: np.ndarray,
+                       v: np.ndarray | None = None) -> np.ndarray:
         """A history at rest: every past output equal to ``y``, every past input to ``u``.
 
-        With a noise filter, the filtered ones equal ``y / T(1)`` and ``u / T(1)``.
+        With a noise filter, the filtered ones equal ``y / T(1)`` and ``u / T(1)``; with
+        measured disturbances every past ``v`` equals ``v`` (zeros for ``None``).
         """
         raw = [np.tile(y, self.n + 1), np.tile(u, self.n)]
-        if not self._p:
-            return np.concatenate(raw)
-        g = 1.0 / self.T.sum()
-        return np.concatenate(raw + [np.tile(g * y, self._p), np.tile(g * u, self._q)])
+        if self._p:
+            g = 1.0 / self.T.sum()
+            raw += [np.tile(g * y, self._p), np.tile(g * u, self._q)]
+        return np.concatenate(raw + [_dist.steady(self, v)])
 
     @property
     def input_slice(self) -> slice:
@@ -162,36 +179,53 @@ class Predictor:
         o = (self.n + 1) * self.ny
         return slice(o, o + self.nu)
 
-    def measure(self, h: np.ndarray, out: np.ndarray, y: np.ndarray, primed: bool = True) -> None:
+    def measure(self, h: np.ndarray, out: np.ndarray, y: np.ndarray, primed: bool = True,
+                v: np.ndarray | None = None) -> None:
         """Write into ``out`` the history ``h`` with the new measurement ``y_k`` shifted in.
 
         ``primed=False`` (no measurement seen yet) fills every past output with ``y``: a
-        bumpless start from wherever the plant is.  ``h`` itself is not modified.
+        bumpless start from wherever the plant is.  ``v`` is the measured disturbance
+        ``v_k`` (shape ``(nd,)``, checked by the caller); ``None`` holds the last one.
+        ``h`` itself is not modified.
         """
         ny, o = self.ny, self._o
         if self._p:
             self._measure_filtered(h, out, y, primed)
-            return
-        if primed:
-            out[ny:o] = h[: o - ny]
-            out[:ny] = y
         else:
-            out[:o] = np.tile(y, self.n + 1)
-        out[o:] = h[o:]
+            if primed:
+                out[ny:o] = h[: o - ny]
+                out[:ny] = y
+            else:
+                out[:o] = np.tile(y, self.n + 1)
+            out[o:] = h[o:]
+        if self.nd:
+            _dist.measure(self, h, out, v, primed)
+
+    def preview_response(self, v_future: np.ndarray | None, h: np.ndarray) -> np.ndarray:
+        r"""The extra free response ``P \delta v`` of a preview of the measured disturbance.
+
+        ``v_future`` holds ``v_{k+1}, v_{k+2}, ...`` as rows (shape ``(K, nd)``; a 1-D
+        array for ``nd = 1``), held at its last row beyond ``K``; ``h`` is the history
+        after :meth:`measure` (it holds ``v_k``).  Returns the stacked ``(N ny,)`` vector
+        to add to ``f = M h``; zeros for ``None`` (``f`` already holds ``v = v_k``).
+        See :mod:`ofmpc.disturbance`.
+        """
+        return _dist.preview_response(self, v_future, h)
 
     def push_input(self, h: np.ndarray, u: np.ndarray) -> None:
         """Shift the applied ``u_k`` into the input part of ``h`` (in place)."""
         o, nu = self._o, self.nu
         if self._p:  # u^f_{k-1} from the u_{k-1} now final, then the raw inputs
             start = self.raw_size + self._p * self.ny
-            uf = h[start:].reshape(self._q, nu)
+            uf = h[start : start + self._q * nu].reshape(self._q, nu)
             new = h[o : o + nu] - self.T[1:] @ uf[: self.T.size - 1]
             uf[1:] = uf[:-1].copy()
             uf[0] = new
             h[o + nu : self.raw_size] = h[o : self.raw_size - nu].copy()
             h[o : o + nu] = u
             return
-        h[o + nu :] = h[o:-nu]  # overlapping slices: numpy buffers the copy
+        raw = self.raw_size
+        h[o + nu : raw] = h[o : raw - nu]  # overlapping slices: numpy buffers the copy
         h[o : o + nu] = u
 
     def _measure_filtered(self, h: np.ndarray, out: np.ndarray, y: np.ndarray,

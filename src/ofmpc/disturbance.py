@@ -1,0 +1,208 @@
+r"""Measured disturbances ``v`` in the predictor: history slots, free response, preview.
+
+A model with ``nd`` measured disturbances (:class:`~ofmpc.ARXModel`'s ``Bv``) predicts
+
+.. math::
+
+    \hat y = M h_k + G \Delta u + P \delta v
+
+where the history ``h_k`` carries the measured ``v_k`` (and the past values the
+increments need), so the free response ``f = M h_k`` already holds the disturbance's
+effect with ``v`` held at ``v_k`` over the horizon: a constant disturbance needs nothing
+else.  A *preview* of future values ``v_{k+1}, v_{k+2}, ...`` adds ``P \delta v``
+(:func:`preview_response`), with ``\delta v_j = v_{k+j} - v_k`` (``j = 1 .. N-1``; a
+disturbance has no direct feedthrough, so ``v_{k+N}`` does not reach ``y_{k+N}``).  ``P``
+is the model's plain forced response to ``v``: in the incremental form the increments of
+``\delta v`` propagate from zero, and with a noise filter ``T`` the filter cancels
+(``T \cdot (\text{model} \cdot \delta v / T)``, linear and time-invariant from rest).
+
+History slots, after those of :class:`~ofmpc.Predictor` (which keep their layout)::
+
+    [..., v_k, v_{k-1}, ..., v_{k-n},  v^f_{k-1}, ..., v^f_{k-p}]
+
+the filtered part only with a noise filter (``p = max(n, m)``, as for ``y^f``;
+``v^f_k = v_k - sum_i t_i v^f_{k-i}`` is folded into ``M``).  ``measure`` with ``v=None``
+holds the last value (``v_k = v_{k-1}``): a step without a new measurement of ``v``.
+
+This module holds the functions :class:`~ofmpc.Predictor` calls; they read the
+predictor's attributes (``n, ny, nd, N, form, T, model``) and import nothing above them.
+"""
+
+from __future__ import annotations
+
+import reprlib
+from typing import Any
+
+import numpy as np
+
+from ._validation import MAX_ABS, all_bounded, as_float_array
+from .exceptions import MeasurementError
+
+FINITE_MESSAGE = f"expected finite values of magnitude <= {MAX_ABS:g}"
+
+
+# -- layout --------------------------------------------------------------------------------
+def block_sizes(n: int, nd: int, p: int) -> tuple[int, int]:
+    """Sizes of the raw ``v`` block (``(n + 1) nd``) and of the filtered one (``p nd``)."""
+    if not nd:
+        return 0, 0
+    return (n + 1) * nd, p * nd
+
+
+def steady(pred: Any, v: np.ndarray | None) -> np.ndarray:
+    """The ``v`` slots of a history at rest at ``v`` (zeros for ``None``)."""
+    if not pred.nd:
+        return np.zeros(0)
+    vk = np.zeros(pred.nd) if v is None else np.asarray(v, dtype=float)
+    raw = np.tile(vk, pred.n + 1)
+    if not pred._p:
+        return raw
+    return np.concatenate([raw, np.tile(vk / pred.T.sum(), pred._p)])
+
+
+def measure(pred: Any, h: np.ndarray, out: np.ndarray, v: np.ndarray | None,
+            primed: bool) -> None:
+    """Write the ``v`` slots of ``out`` from ``h`` with ``v_k`` shifted in (``None``: held)."""
+    nd, n, o = pred.nd, pred.n, pred._vo
+    raw = out[o : o + (n + 1) * nd].reshape(n + 1, nd)
+    old = h[o : o + (n + 1) * nd].reshape(n + 1, nd).copy()
+    vk = old[0] if v is None else v
+    p, t = pred._p, pred.T
+    if p:
+        f0 = o + (n + 1) * nd
+        vf = out[f0 : f0 + p * nd].reshape(p, nd)
+        old_f = h[f0 : f0 + p * nd].reshape(p, nd).copy()
+    if not primed:
+        raw[:] = vk
+        if p:
+            vf[:] = vk / t.sum()
+        return
+    if p:  # v^f_{k-1} = v_{k-1} - sum_i t_i v^f_{k-1-i}
+        vf[1:] = old_f[:-1]
+        vf[0] = old[0] - t[1:] @ old_f[: t.size - 1]
+    raw[1:] = old[:-1]
+    raw[0] = vk
+
+
+# -- maps (built once) ---------------------------------------------------------------------
+def free_response_columns(pred: Any) -> np.ndarray:
+    """The columns of ``M`` for the ``v`` slots, shape ``(N ny, raw + filtered)``.
+
+    The response of the predictions to the ``v`` slots with every other slot zero; ``M``
+    is linear in ``h``, so these columns complete it.
+    """
+    n, ny, nd, N = pred.n, pred.ny, pred.nd, pred.N
+    Bv, A = pred.model.Bv, pred.model.A
+    p, t, m = pred._p, pred.T, pred.T.size - 1
+    size = (n + 1) * nd + p * nd
+    basis = np.eye(size)
+    v_raw = basis[: (n + 1) * nd].reshape(n + 1, nd, size)  # v_raw[i] = v_{k-i}
+    if pred.form == "positional":
+        vs = {-i: v_raw[i] for i in range(n)}
+        for j in range(1, N):
+            vs[j] = v_raw[0]
+        ys: dict[int, np.ndarray] = {-i: np.zeros((ny, size)) for i in range(n)}
+        out = np.empty((N, ny, size))
+        for j in range(1, N + 1):
+            ys[j] = sum(Bv[i - 1] @ vs[j - i] - A[i - 1] @ ys[j - i] for i in range(1, n + 1))
+            out[j - 1] = ys[j]
+        return out.reshape(N * ny, size)
+    if p:  # the filtered disturbance v^f = v / T, past from its slots
+        vf_past = basis[(n + 1) * nd :].reshape(p, nd, size)
+        vf = {-i: vf_past[i - 1] for i in range(1, p + 1)}
+    else:  # T = 1: v^f = v
+        vf = {-i: v_raw[i] for i in range(1, n + 1)}
+    for j in range(0, N):  # v_{k+j} = v_k (held), filtered by 1/T
+        vf[j] = v_raw[0] - sum(t[i] * vf[j - i] for i in range(1, m + 1))
+    dv = {j: vf[j] - vf[j - 1] for j in range(1 - n, N)}
+    dy: dict[int, np.ndarray] = {j: np.zeros((ny, size)) for j in range(1 - n, 1)}
+    yf = {j: np.zeros((ny, size)) for j in range(-m, 1)}
+    for j in range(1, N + 1):  # eq. (11), (15)-(17): only the disturbance moves
+        dy[j] = sum(Bv[i - 1] @ dv[j - i] - A[i - 1] @ dy[j - i] for i in range(1, n + 1))
+        yf[j] = yf[j - 1] + dy[j]
+    out = np.empty((N, ny, size))
+    for j in range(1, N + 1):
+        out[j - 1] = sum(t[i] * yf[j - i] for i in range(m + 1))
+    return out.reshape(N * ny, size)
+
+
+def preview_map(pred: Any) -> np.ndarray:
+    r"""``P``: the predictions' response to ``\delta v_j = v_{k+j} - v_k``, ``j = 1..N-1``.
+
+    Shape ``(N ny, (N - 1) nd)``: eq. (4) run from rest with only ``v`` moving.
+    """
+    n, ny, nd, N = pred.n, pred.ny, pred.nd, pred.N
+    Bv, A = pred.model.Bv, pred.model.A
+    cols = (N - 1) * nd
+    basis = np.eye(cols).reshape(N - 1, nd, cols) if cols else np.zeros((0, nd, 0))
+    zero_v, zero_y = np.zeros((nd, cols)), np.zeros((ny, cols))
+    vs = {j: (basis[j - 1] if 1 <= j <= N - 1 else zero_v) for j in range(1 - n, N)}
+    ys = {j: zero_y for j in range(1 - n, 1)}
+    out = np.empty((N, ny, cols))
+    for j in range(1, N + 1):
+        ys[j] = sum(Bv[i - 1] @ vs[j - i] - A[i - 1] @ ys[j - i] for i in range(1, n + 1))
+        out[j - 1] = ys[j]
+    return out.reshape(N * ny, cols)
+
+
+def preview_response(pred: Any, v_future: Any, h: np.ndarray) -> np.ndarray:
+    """The extra free response of a preview ``v_{k+1}, ...`` (rows), shape ``(N ny,)``.
+
+    ``h`` is the history after :meth:`~ofmpc.Predictor.measure` (it holds ``v_k``).  A
+    preview shorter than ``N - 1`` rows holds its last row; ``None`` or an empty preview
+    gives zeros (``v`` held at ``v_k``, already in ``f = M h``).
+    """
+    out = np.zeros(pred.N * pred.ny)
+    if v_future is None:
+        return out
+    fut = preview_signal(v_future, pred.nd, "v_preview")
+    if fut.shape[0] == 0 or pred.N == 1:
+        return out
+    rows = np.minimum(np.arange(1, pred.N), fut.shape[0]) - 1
+    vk = h[pred._vo : pred._vo + pred.nd]
+    dev = fut[rows] - vk
+    return pred.Pv @ dev.reshape(-1)
+
+
+# -- run-time validation -------------------------------------------------------------------
+def disturbance_signal(value: Any, nd: int, name: str = "v") -> np.ndarray:
+    """A measured ``v_k`` as a float vector ``(nd,)``; :class:`MeasurementError` otherwise."""
+    if not nd:
+        raise MeasurementError(
+            f"{name}: this controller's model has no measured disturbances (nd = 0); give "
+            "the model bv=/Bv= (or ARXModel.from_control(..., disturbance_inputs=...))"
+        )
+    try:
+        arr = as_float_array(value, name)
+    except ValueError as exc:
+        raise MeasurementError(str(exc)) from exc
+    if arr.ndim == 0 and nd == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (nd,):
+        raise MeasurementError(f"{name}: expected shape ({nd},) (one per measured "
+                               f"disturbance), found {arr.shape}")
+    if not all_bounded(arr):
+        raise MeasurementError(f"{name}: {FINITE_MESSAGE}, found {reprlib.repr(arr)}")
+    return arr
+
+
+def preview_signal(value: Any, nd: int, name: str = "v_preview") -> np.ndarray:
+    """A preview ``v_{k+1}, ...`` as a float array ``(K, nd)``; :class:`MeasurementError`."""
+    if not nd:
+        raise MeasurementError(
+            f"{name}: this controller's model has no measured disturbances (nd = 0)"
+        )
+    try:
+        arr = as_float_array(value, name)
+    except ValueError as exc:
+        raise MeasurementError(str(exc)) from exc
+    if arr.ndim == 1 and nd == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] != nd:
+        raise MeasurementError(
+            f"{name}: expected a preview of shape (K, {nd}) (rows v_(k+1), v_(k+2), ...), "
+            f"found {arr.shape}"
+        )
+    if not all_bounded(arr):
+        raise MeasurementError(f"{name}: {FINITE_MESSAGE}, found {reprlib.repr(arr)}")
+    return arr
