@@ -54,9 +54,14 @@ def _prediction_error(model, N, Nu, form, K, seed=0):
             break
         P.push_input(hn, u[k])
         h, hn = hn, h
-    extra = P.preview_response(v[T0 + 1 : T0 + 1 + K] if K else None, hn)
+    preview = v[T0 + 1 : T0 + 1 + K] if K else None
+    extra = P.preview_response(preview, hn)
     y_hat = P.predict(hn, plan.ravel()) + extra.reshape(N, ny)
-    return float(np.abs(y_hat - y[T0 + 1 : T0 + 1 + N]).max())
+    err = float(np.abs(y_hat - y[T0 + 1 : T0 + 1 + N]).max())
+    # the same preview through the history's slots: f = M h holds it
+    P.measure(h, hn, y[T0], primed=True, v=v[T0], v_preview=preview)
+    inside = float(np.abs(P.predict(hn, plan.ravel()) - y[T0 + 1 : T0 + 1 + N]).max())
+    return max(err, inside)
 
 
 @pytest.mark.parametrize("form", ["incremental", "positional"])
@@ -97,6 +102,8 @@ def test_no_disturbance_history_unchanged():
     model = ofmpc.ARXModel(a=[-0.9], b=[0.2])
     P = Predictor(model, 4)
     assert P.nd == 0 and P.history_size == 3 and P.Pv.shape == (4, 0)
+    with_v = Predictor(_siso(), 4)
+    assert with_v.history_size == 4 * 1 + 3 * 1 + 4 * 1 + 3 * 1  # y, u, v values, preview
     np.testing.assert_array_equal(P.preview_response(None, np.zeros(3)), np.zeros(4))
 
 

@@ -16,13 +16,21 @@ is the model's plain forced response to ``v``: in the incremental form the incre
 ``\delta v`` propagate from zero, and with a noise filter ``T`` the filter cancels
 (``T \cdot (\text{model} \cdot \delta v / T)``, linear and time-invariant from rest).
 
+The preview's ``\delta v`` has slots in the history too, with ``P`` as their columns of
+``M``: so ``f = M h`` is the whole known part of the prediction, and everything built on
+``M`` (the folded maps of the unconstrained plan, the soft output limits' bounds, the
+fast path's limit rows, the recorded ``y_pred``) includes the preview without a change.
+:meth:`~ofmpc.Predictor.measure` rewrites them every step (zeros without a preview: ``v``
+held at ``v_k``).
+
 History slots, after those of :class:`~ofmpc.Predictor` (which keep their layout)::
 
-    [..., v_k, v_{k-1}, ..., v_{k-n},  v^f_{k-1}, ..., v^f_{k-p}]
+    [..., v_k, v_{k-1}, ..., v_{k-n},  v^f_{k-1}, ..., v^f_{k-p},  dv_1, ..., dv_{N-1}]
 
 the filtered part only with a noise filter (``p = max(n, m)``, as for ``y^f``;
-``v^f_k = v_k - sum_i t_i v^f_{k-i}`` is folded into ``M``).  ``measure`` with ``v=None``
-holds the last value (``v_k = v_{k-1}``): a step without a new measurement of ``v``.
+``v^f_k = v_k - sum_i t_i v^f_{k-i}`` is folded into ``M``), ``dv_j`` the preview's
+``\delta v_j``.  ``measure`` with ``v=None`` holds the last value (``v_k = v_{k-1}``): a
+step without a new measurement of ``v``.
 
 This module holds the functions :class:`~ofmpc.Predictor` calls; they read the
 predictor's attributes (``n, ny, nd, N, form, T, model``) and import nothing above them.
@@ -42,27 +50,42 @@ FINITE_MESSAGE = f"expected finite values of magnitude <= {MAX_ABS:g}"
 
 
 # -- layout --------------------------------------------------------------------------------
-def block_sizes(n: int, nd: int, p: int) -> tuple[int, int]:
-    """Sizes of the raw ``v`` block (``(n + 1) nd``) and of the filtered one (``p nd``)."""
-    if not nd:
-        return 0, 0
-    return (n + 1) * nd, p * nd
-
-
 def steady(pred: Any, v: np.ndarray | None) -> np.ndarray:
-    """The ``v`` slots of a history at rest at ``v`` (zeros for ``None``)."""
+    """The ``v`` slots of a history at rest at ``v`` (zeros for ``None``), no preview."""
     if not pred.nd:
         return np.zeros(0)
     vk = np.zeros(pred.nd) if v is None else np.asarray(v, dtype=float)
-    raw = np.tile(vk, pred.n + 1)
-    if not pred._p:
-        return raw
-    return np.concatenate([raw, np.tile(vk / pred.T.sum(), pred._p)])
+    parts = [np.tile(vk, pred.n + 1)]
+    if pred._p:
+        parts.append(np.tile(vk / pred.T.sum(), pred._p))
+    parts.append(np.zeros((pred.N - 1) * pred.nd))
+    return np.concatenate(parts)
 
 
 def measure(pred: Any, h: np.ndarray, out: np.ndarray, v: np.ndarray | None,
-            primed: bool) -> None:
-    """Write the ``v`` slots of ``out`` from ``h`` with ``v_k`` shifted in (``None``: held)."""
+            primed: bool, v_preview: np.ndarray | None = None) -> None:
+    """Write the ``v`` slots of ``out`` from ``h`` with ``v_k`` shifted in (``None``: held).
+
+    ``v_preview`` (validated rows ``v_{k+1}, ...``) fills the preview slots; ``None``
+    zeros them.
+    """
+    _measure_values(pred, h, out, v, primed)
+    o = pred._vo + (pred.n + 1 + pred._p) * pred.nd
+    slots = out[o : o + (pred.N - 1) * pred.nd]
+    if v_preview is None or v_preview.shape[0] == 0:
+        slots[:] = 0.0
+    else:
+        slots[:] = _deviations(pred, v_preview, out[pred._vo : pred._vo + pred.nd])
+
+
+def _deviations(pred: Any, fut: np.ndarray, vk: np.ndarray) -> np.ndarray:
+    """``v_{k+j} - v_k``, ``j = 1 .. N-1``, stacked; a short preview holds its last row."""
+    rows = np.minimum(np.arange(1, pred.N), fut.shape[0]) - 1
+    return (fut[rows] - vk).reshape(-1)
+
+
+def _measure_values(pred: Any, h: np.ndarray, out: np.ndarray, v: np.ndarray | None,
+                    primed: bool) -> None:
     nd, n, o = pred.nd, pred.n, pred._vo
     raw = out[o : o + (n + 1) * nd].reshape(n + 1, nd)
     old = h[o : o + (n + 1) * nd].reshape(n + 1, nd).copy()
@@ -86,11 +109,16 @@ def measure(pred: Any, h: np.ndarray, out: np.ndarray, v: np.ndarray | None,
 
 # -- maps (built once) ---------------------------------------------------------------------
 def free_response_columns(pred: Any) -> np.ndarray:
-    """The columns of ``M`` for the ``v`` slots, shape ``(N ny, raw + filtered)``.
+    """The columns of ``M`` for the ``v`` slots (values, filtered values, preview).
 
     The response of the predictions to the ``v`` slots with every other slot zero; ``M``
     is linear in ``h``, so these columns complete it.
     """
+    values = _value_columns(pred)
+    return np.hstack([values, preview_map(pred)])
+
+
+def _value_columns(pred: Any) -> np.ndarray:
     n, ny, nd, N = pred.n, pred.ny, pred.nd, pred.N
     Bv, A = pred.model.Bv, pred.model.A
     p, t, m = pred._p, pred.T, pred.T.size - 1
@@ -158,10 +186,7 @@ def preview_response(pred: Any, v_future: Any, h: np.ndarray) -> np.ndarray:
     fut = preview_signal(v_future, pred.nd, "v_preview")
     if fut.shape[0] == 0 or pred.N == 1:
         return out
-    rows = np.minimum(np.arange(1, pred.N), fut.shape[0]) - 1
-    vk = h[pred._vo : pred._vo + pred.nd]
-    dev = fut[rows] - vk
-    return pred.Pv @ dev.reshape(-1)
+    return pred.Pv @ _deviations(pred, fut, h[pred._vo : pred._vo + pred.nd])
 
 
 # -- run-time validation -------------------------------------------------------------------

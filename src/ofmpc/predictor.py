@@ -147,7 +147,7 @@ class Predictor:
         if self.nd:  # the v slots come last (ofmpc.disturbance)
             self.M = np.hstack([self.M, _dist.free_response_columns(self)])
             self.history_size = self.M.shape[1]
-        self.Pv = _dist.preview_map(self) if self.nd else np.zeros((self.N * ny, 0))
+        self.Pv = self.M[:, self.M.shape[1] - (self.N - 1) * self.nd :]  # preview columns
         for mat in (self.M, self.G, self.Pv):
             mat.setflags(write=False)
 
@@ -180,12 +180,14 @@ class Predictor:
         return slice(o, o + self.nu)
 
     def measure(self, h: np.ndarray, out: np.ndarray, y: np.ndarray, primed: bool = True,
-                v: np.ndarray | None = None) -> None:
+                v: np.ndarray | None = None, v_preview: np.ndarray | None = None) -> None:
         """Write into ``out`` the history ``h`` with the new measurement ``y_k`` shifted in.
 
         ``primed=False`` (no measurement seen yet) fills every past output with ``y``: a
         bumpless start from wherever the plant is.  ``v`` is the measured disturbance
         ``v_k`` (shape ``(nd,)``, checked by the caller); ``None`` holds the last one.
+        ``v_preview`` (shape ``(K, nd)``: ``v_{k+1}, ...``, checked by the caller) fills the
+        preview slots, so that ``f = M h`` includes it; ``None``: ``v`` held at ``v_k``.
         ``h`` itself is not modified.
         """
         ny, o = self.ny, self._o
@@ -199,7 +201,7 @@ class Predictor:
                 out[:o] = np.tile(y, self.n + 1)
             out[o:] = h[o:]
         if self.nd:
-            _dist.measure(self, h, out, v, primed)
+            _dist.measure(self, h, out, v, primed, v_preview)
 
     def preview_response(self, v_future: np.ndarray | None, h: np.ndarray) -> np.ndarray:
         r"""The extra free response ``P \delta v`` of a preview of the measured disturbance.
@@ -207,8 +209,8 @@ class Predictor:
         ``v_future`` holds ``v_{k+1}, v_{k+2}, ...`` as rows (shape ``(K, nd)``; a 1-D
         array for ``nd = 1``), held at its last row beyond ``K``; ``h`` is the history
         after :meth:`measure` (it holds ``v_k``).  Returns the stacked ``(N ny,)`` vector
-        to add to ``f = M h``; zeros for ``None`` (``f`` already holds ``v = v_k``).
-        See :mod:`ofmpc.disturbance`.
+        to add to the free response without a preview (``measure(..., v_preview=...)``
+        puts it into ``f = M h``); zeros for ``None``.  See :mod:`ofmpc.disturbance`.
         """
         return _dist.preview_response(self, v_future, h)
 
