@@ -218,3 +218,56 @@ def test_signal_validation():
         preview_signal(np.zeros((3, 1)), 2)
     with pytest.raises(MeasurementError, match="v_preview: expected finite"):
         preview_signal([[np.nan]], 1)
+
+
+# -- state-space models -----------------------------------------------------------------------
+@pytest.mark.parametrize("observer", ["kalman", "measured"])
+@pytest.mark.parametrize("K", [0, 3])
+def test_statespace_predictor_matches_forward_simulation(observer, K):
+    from ofmpc.statespace import StateSpaceModel
+
+    rng = np.random.default_rng(4)
+    nx, ny, nu, nd, N, Nu, T0 = 3, 2, 2, 2, 7, 3, 80
+    A = rng.standard_normal((nx, nx))
+    A = 0.8 * A / max(abs(np.linalg.eigvals(A)))
+    B, C = rng.standard_normal((nx, nu)), rng.standard_normal((ny, nx))
+    m = StateSpaceModel(A, B, C, 1.0, Bv=rng.standard_normal((nx, nd)), observer=observer)
+    P = m.predictor(N, Nu)
+    u = rng.standard_normal((T0 + N + 1, nu))
+    v = rng.standard_normal((T0 + N + 1, nd))
+    plan = rng.standard_normal((Nu, nu))
+    for j in range(N):
+        u[T0 + j] = u[T0 + j - 1] + (plan[j] if j < Nu else 0.0)
+    v[T0 + K + 1 :] = v[T0 + K]
+    y, x = m.simulate(u, v=v, return_states=True)
+    h = P.steady_history(np.zeros(ny), np.zeros(nu))
+    hn = h.copy()
+    xs = (lambda k: x[k]) if observer == "measured" else (lambda k: None)
+    for k in range(T0 + 1):
+        P.measure(h, hn, y[k], k > 0, x=xs(k), v=v[k])
+        if k == T0:
+            break
+        P.push_input(hn, u[k])
+        h, hn = hn, h
+    preview = v[T0 + 1 : T0 + 1 + K] if K else None
+    y_hat = P.predict(hn, plan.ravel()) + P.preview_response(preview, hn).reshape(N, ny)
+    np.testing.assert_allclose(y_hat, y[T0 + 1 : T0 + 1 + N], atol=TOL, rtol=0)
+    P.measure(h, hn, y[T0], True, x=xs(T0), v=v[T0], v_preview=preview)
+    np.testing.assert_allclose(P.predict(hn, plan.ravel()), y[T0 + 1 : T0 + 1 + N],
+                               atol=TOL, rtol=0)
+
+
+def test_statespace_from_control_and_validation():
+    from ofmpc.statespace import StateSpaceModel
+
+    sys = control.ss([[-1.0]], [[1.0, 2.0]], [[1.0]], [[0.0, 0.0]])
+    m = StateSpaceModel.from_control(sys, dt=0.1, disturbance_inputs=[1])
+    assert (m.nu, m.nd) == (1, 1)
+    np.testing.assert_allclose(m.Bv, 2 * m.B)
+    assert "nd=1" in repr(m)
+    with pytest.raises(DimensionError, match="Bv: expected shape"):
+        StateSpaceModel([[0.5]], [[1.0]], [[1.0]], Bv=[[1.0], [2.0]])
+    with pytest.raises(ConfigurationError, match="Bv: all"):
+        StateSpaceModel([[0.5]], [[1.0]], [[1.0]], Bv=[[0.0]])
+    with pytest.raises(DimensionError, match="v: expected 3 samples"):
+        m.simulate(np.zeros(3), v=np.zeros(2))

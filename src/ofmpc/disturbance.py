@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from ._validation import MAX_ABS, all_bounded, as_float_array
-from .exceptions import MeasurementError
+from .exceptions import ConfigurationError, MeasurementError
 
 FINITE_MESSAGE = f"expected finite values of magnitude <= {MAX_ABS:g}"
 
@@ -187,6 +187,27 @@ def preview_response(pred: Any, v_future: Any, h: np.ndarray) -> np.ndarray:
     if fut.shape[0] == 0 or pred.N == 1:
         return out
     return pred.Pv @ _deviations(pred, fut, h[pred._vo : pred._vo + pred.nd])
+
+
+# -- construction ----------------------------------------------------------------------------
+def disturbance_columns(which: Any, total: int) -> list[int]:
+    """Validated ``disturbance_inputs``: distinct input indices, leaving one input at least."""
+    if which is None:
+        return []
+    items = [which] if isinstance(which, (int, np.integer)) else list(which)
+    for j in items:
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < total:
+            raise ConfigurationError(
+                f"disturbance_inputs: expected indices of the system's inputs (0 .. "
+                f"{total - 1}), found {which!r}"
+            )
+    if len(set(items)) != len(items) or len(items) >= total:
+        raise ConfigurationError(
+            f"disturbance_inputs: expected distinct indices leaving at least one manipulated "
+            f"input of the {total}, found {which!r}"
+        )
+    return [int(j) for j in items]
+
 
 
 # -- run-time validation -------------------------------------------------------------------

@@ -40,6 +40,7 @@ from ._validation import (
     is_control_system,
     positive_float,
 )
+from .disturbance import disturbance_columns
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError
 
 
@@ -205,7 +206,7 @@ class ARXModel:
 
         A, B, sample = arx_from_control(sys, dt=dt, delay=delay)
         labels = _control_names(sys, "input_labels", "u")
-        dist = _disturbance_columns(disturbance_inputs, B.shape[2])
+        dist = disturbance_columns(disturbance_inputs, B.shape[2])
         manip = [j for j in range(B.shape[2]) if j not in dist]
         if input_names is None and labels is not None:
             input_names = [labels[j] for j in manip]
@@ -491,25 +492,6 @@ def _disturbance_matrices(bv: Any, Bv: Any, siso: bool, ny: int) -> np.ndarray:
             f"{name} out for a model without measured disturbances"
         )
     return arr
-
-
-def _disturbance_columns(which: Any, total: int) -> list[int]:
-    """Validated ``disturbance_inputs``: distinct input indices, leaving one input at least."""
-    if which is None:
-        return []
-    items = [which] if isinstance(which, (int, np.integer)) else list(which)
-    for j in items:
-        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < total:
-            raise ConfigurationError(
-                f"disturbance_inputs: expected indices of the system's inputs (0 .. "
-                f"{total - 1}), found {which!r}"
-            )
-    if len(set(items)) != len(items) or len(items) >= total:
-        raise ConfigurationError(
-            f"disturbance_inputs: expected distinct indices leaving at least one manipulated "
-            f"input of the {total}, found {which!r}"
-        )
-    return [int(j) for j in items]
 
 
 def _samples(value: Any, size: int, name: str) -> np.ndarray:

@@ -40,6 +40,12 @@ The state increment ``dx_k = x_k - x_{k-1}`` comes from one of two sources (``ob
 * ``"measured"``: the user measures ``x_k`` and passes it each step with
   :class:`ofmpc.StateSpaceMPC` (``step(y, w, x=...)``).
 
+Measured disturbances ``v`` (``Bv=``) enter the state as the inputs do,
+``x_{k+1} = A x_k + B u_k + B_v v_k``; their increments propagate with the input
+increments (``\Delta x_{k+1} = A \Delta x_k + B \Delta u_k + B_v \Delta v_k``) and the
+observer's prediction takes them too.  The history carries ``v_k, v_{k-1}`` and the slots
+of a preview of future ``v`` (see :mod:`ofmpc.disturbance`).
+
 Only the incremental form is implemented for state-space models.
 """
 
@@ -50,6 +56,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from . import disturbance as _dist
 from ._validation import as_float_array, finite, is_control_system, positive_float, positive_int
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError, MeasurementError
 
@@ -75,6 +82,9 @@ class StateSpaceModel:
         Covariances ``Q`` ``(nx, nx)`` and ``R`` ``(ny, ny)`` for ``"kalman"`` (default
         identities; only their ratio matters, and it sets how fast the observer trusts
         the measurement).
+    Bv
+        Measured-disturbance matrix, shape ``(nx, nd)``: ``x_{k+1} = A x_k + B u_k +
+        Bv v_k`` (see the module docstring).  Default: none (``nd = 0``).
 
     Examples
     --------
@@ -85,7 +95,8 @@ class StateSpaceModel:
     """
 
     def __init__(self, A: Any, B: Any, C: Any, dt: float = 1.0, *, observer: Any = "kalman",
-                 process_noise: Any = None, measurement_noise: Any = None) -> None:
+                 process_noise: Any = None, measurement_noise: Any = None,
+                 Bv: Any = None) -> None:
         if is_control_system(A):
             raise ConfigurationError(
                 f"StateSpaceModel: a python-control {type(A).__name__} is not a matrix A; "
@@ -105,21 +116,32 @@ class StateSpaceModel:
             raise ConfigurationError("B: all input coefficients are zero; the input has no effect")
         if not np.any(C_arr):
             raise ConfigurationError("C: all output coefficients are zero; nothing is measured")
+        self.Bv = np.zeros((nx, 0)) if Bv is None else finite(_matrix(Bv, "Bv"), "Bv")
+        if self.Bv.shape[0] != nx:
+            raise DimensionError(f"Bv: expected shape ({nx}, nd) to match A, found "
+                                 f"{self.Bv.shape}")
+        if Bv is not None and not np.any(self.Bv):
+            raise ConfigurationError("Bv: all measured-disturbance coefficients are zero (no "
+                                     "effect); leave Bv out for a model without them")
         self.A, self.B, self.C = A_arr, B_arr, C_arr
-        for mat in (self.A, self.B, self.C):
+        for mat in (self.A, self.B, self.C, self.Bv):
             mat.setflags(write=False)
         self.dt = positive_float(dt, "dt")
         self.observer, self.L = self._observer(observer, process_noise, measurement_noise)
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
-    def from_control(cls, sys: Any, dt: float | None = None, **kwargs: Any) -> StateSpaceModel:
+    def from_control(cls, sys: Any, dt: float | None = None, *,
+                     disturbance_inputs: Any = None, **kwargs: Any) -> StateSpaceModel:
         """Convert a python-control ``StateSpace`` (or a SISO ``TransferFunction``).
 
         A continuous system is discretised once by zero-order hold at ``dt``; a discrete
         one is taken as it is (``dt`` ``None`` or equal to ``sys.dt``).  A nonzero ``D``
         (direct feedthrough) is rejected: the predictor needs ``y_k`` independent of
-        ``u_k``.  ``kwargs`` go to the constructor (``observer=``, noise covariances).
+        ``u_k``.  ``disturbance_inputs`` (indices of inputs of ``sys``) are measured
+        disturbances: their columns of the sampled ``B`` become ``Bv``, as in
+        :meth:`ofmpc.ARXModel.from_control`.  ``kwargs`` go to the constructor
+        (``observer=``, noise covariances).
         """
         import control
 
@@ -145,6 +167,11 @@ class StateSpaceModel:
             )
         if continuous:
             A, B = _zoh(A, B, sample)
+        dist = _dist.disturbance_columns(disturbance_inputs, B.shape[1])
+        if dist:
+            manip = [j for j in range(B.shape[1]) if j not in dist]
+            kwargs["Bv"] = B[:, dist]
+            B = B[:, manip]
         return cls(A, B, C, sample, **kwargs)
 
     def _observer(self, observer: Any, Q: Any, R: Any) -> tuple[str, np.ndarray | None]:
@@ -204,6 +231,11 @@ class StateSpaceModel:
         """Number of inputs."""
         return int(self.B.shape[1])
 
+    @property
+    def nd(self) -> int:
+        """Number of measured disturbances ``v`` (0 without them)."""
+        return int(self.Bv.shape[1])
+
     def dcgain(self) -> np.ndarray:
         """Steady-state gain ``C (I - A)^{-1} B``, shape ``(ny, nu)``."""
         den = np.eye(self.nx) - self.A
@@ -225,31 +257,34 @@ class StateSpaceModel:
         return StateSpacePredictor(self, N, Nu, form)
 
     # -- simulation ---------------------------------------------------------------------
-    def simulate(self, u: Any, x0: Any = None, return_states: bool = False) -> Any:
+    def simulate(self, u: Any, x0: Any = None, return_states: bool = False, *,
+                 v: Any = None) -> Any:
         """Open-loop response ``y_0 .. y_{T-1}`` to inputs ``u_0 .. u_{T-1}`` from ``x_0``.
 
+        ``v`` (shape ``(T, nd)``, zeros by default) are the measured disturbances.
         Returns ``y`` of shape ``(T, ny)``, and with ``return_states=True`` also the
         states ``x_0 .. x_{T-1}`` of shape ``(T, nx)``.
         """
         nu, nx = self.nu, self.nx
-        u_arr = as_float_array(u, "u")
-        if u_arr.ndim == 1 and nu == 1:
-            u_arr = u_arr[:, None]
-        if u_arr.ndim != 2 or u_arr.shape[1] != nu:
-            raise DimensionError(f"u: expected shape (T, {nu}), found {u_arr.shape}")
-        finite(u_arr, "u")
+        u_arr = finite(_samples(u, nu, "u"), "u")
+        vs = np.zeros((u_arr.shape[0], self.nd)) if v is None else finite(
+            _samples(v, self.nd, "v"), "v")
+        if vs.shape[0] != u_arr.shape[0]:
+            raise DimensionError(f"v: expected {u_arr.shape[0]} samples as u, found "
+                                 f"{vs.shape[0]}")
         x = np.zeros(nx) if x0 is None else finite(as_float_array(x0, "x0"), "x0")
         if x.shape != (nx,):
             raise DimensionError(f"x0: expected shape ({nx},), found {x.shape}")
         xs = np.empty((u_arr.shape[0], nx))
         for k in range(u_arr.shape[0]):
             xs[k] = x
-            x = self.A @ x + self.B @ u_arr[k]
+            x = self.A @ x + self.B @ u_arr[k] + self.Bv @ vs[k]
         ys = xs @ self.C.T
         return (ys, xs) if return_states else ys
 
     def __repr__(self) -> str:
-        return (f"StateSpaceModel(nx={self.nx}, ny={self.ny}, nu={self.nu}, dt={self.dt}, "
+        dist = f", nd={self.nd}" if self.nd else ""
+        return (f"StateSpaceModel(nx={self.nx}, ny={self.ny}, nu={self.nu}{dist}, dt={self.dt}, "
                 f"observer={self.observer!r})")
 
 
@@ -291,7 +326,10 @@ class StateSpacePredictor:
         self.nv = self.Nu * nu
         self.measured = model.observer == "measured"
         self._staged: np.ndarray | None = None
-        self.history_size = ny + (2 * nx if self.measured else nx) + nu
+        self.nd = nd = model.nd
+        self._uo = ny + (2 * nx if self.measured else nx)  # where u_{k-1} sits
+        self._vo = self._uo + nu  # v_k, v_{k-1}, then the preview slots
+        self.history_size = self._vo + (2 * nd + (self.N - 1) * nd if nd else 0)
         self._xs = slice(ny, ny + nx)  # x_k (measured) or xhat_{k-1} (observer)
         self._xp = slice(ny + nx, ny + 2 * nx)  # x_{k-1} (measured only)
         self.dx_map = self._increment_map()
@@ -299,7 +337,10 @@ class StateSpacePredictor:
         Sy = np.zeros((self.N * ny, self.history_size))
         Sy[:, :ny] = np.tile(np.eye(ny), (self.N, 1))
         self.M = Sy + self._Phi @ self.dx_map  # f = y_k + Sx dx_k (eq. (19)-(22))
-        for mat in (self.M, self.G, self.dx_map):
+        if nd:
+            self.M[:, self._vo :] += self._disturbance_columns()
+        self.Pv = self.M[:, self._vo + 2 * nd :]  # the preview's columns (zero width: none)
+        for mat in (self.M, self.G, self.dx_map, self.Pv):
             mat.setflags(write=False)
 
     def _increment_map(self) -> np.ndarray:
@@ -311,13 +352,18 @@ class StateSpacePredictor:
             return T
         L = np.asarray(model.L)
         ILC = np.eye(nx) - L @ model.C
-        # xhat_k = F h_k = L y_k + (I - LC) A xhat_{k-1} + (I - LC) B u_{k-1}
-        self._F = np.hstack([L, ILC @ model.A, ILC @ model.B])
+        # xhat_k = F h_k = L y_k + (I - LC) (A xhat_{k-1} + B u_{k-1} + Bv v_{k-1})
+        self._F = np.zeros((nx, self.history_size))
+        self._F[:, :ny], self._F[:, self._xs] = L, ILC @ model.A
+        self._F[:, self._uo : self._vo] = ILC @ model.B
+        nd = self.nd
+        self._F[:, self._vo + nd : self._vo + 2 * nd] = ILC @ model.Bv  # v_{k-1}
         T[:, self._xs] = -np.eye(nx)
         T += self._F
-        # Observer fixed point for constant (y, u): xhat = rest @ [y; u].
-        Fy, Fx, Fu = self._F[:, :ny], self._F[:, self._xs], self._F[:, ny + nx :]
-        self._rest = np.linalg.solve(np.eye(nx) - Fx, np.hstack([Fy, Fu]))
+        # Observer fixed point for constant (y, u, v): xhat = rest @ [y; u; v].
+        Fy, Fx = self._F[:, :ny], self._F[:, self._xs]
+        Fu, Fv = self._F[:, self._uo : self._vo], ILC @ model.Bv
+        self._rest = np.linalg.solve(np.eye(nx) - Fx, np.hstack([Fy, Fu, Fv]))
         self._buf = np.zeros(nx)
         return T
 
@@ -351,31 +397,60 @@ class StateSpacePredictor:
         return self._Phi.copy()
 
     # -- history ------------------------------------------------------------------------------
+    def _disturbance_columns(self) -> np.ndarray:
+        """Columns of ``M`` for ``[v_k, v_{k-1}]`` and the preview slots.
+
+        ``dv_k = v_k - v_{k-1}`` moves ``y_{k+j}`` by ``S^v_j dv_k`` (the step response of
+        ``v``); the preview's ``v_{k+j} - v_k`` by the Markov parameters ``C A^(l-1) Bv``.
+        """
+        A, C, Bv = self.model.A, self.model.C, self.model.Bv
+        N, ny, nd = self.N, self.ny, self.nd
+        H = np.zeros((N, ny, nd))  # H[m] = C A^m Bv
+        Ap = np.eye(self.nx)
+        for m in range(N):
+            H[m] = C @ Ap @ Bv
+            Ap = Ap @ A
+        S = np.cumsum(H, axis=0)  # S[j-1] = sum_{m<j} C A^m Bv
+        out = np.zeros((N, ny, (N + 1) * nd))
+        out[:, :, :nd], out[:, :, nd : 2 * nd] = S, -S
+        for j in range(1, N):  # preview slot j: v_{k+j} - v_k reaches y_{k+l}, l > j
+            for l in range(j + 1, N + 1):
+                out[l - 1, :, (j + 1) * nd : (j + 2) * nd] = H[l - j - 1]
+        return out.reshape(N * ny, (N + 1) * nd)
+
     @property
     def input_slice(self) -> slice:
         """Where ``u_{k-1}`` sits in the history vector."""
-        return slice(self.history_size - self.nu, self.history_size)
+        return slice(self._uo, self._vo)
 
-    def steady_history(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """A history at rest at output ``y`` and input ``u`` (zero state increment).
+    def steady_history(self, y: np.ndarray, u: np.ndarray,
+                       v: np.ndarray | None = None) -> np.ndarray:
+        """A history at rest at output ``y``, input ``u`` and disturbance ``v`` (``dx = 0``).
 
-        Observer: ``xhat`` is the observer's fixed point for constant ``(y, u)``.
+        Observer: ``xhat`` is the observer's fixed point for constant ``(y, u, v)``.
         Measured: the states are unknown until the first measurement (NaN placeholders;
         the first :meth:`measure` sets ``x_{k-1} = x_k``).
         """
+        nd = self.nd
+        vk = np.zeros(nd) if v is None else np.asarray(v, dtype=float)
+        tail = [np.tile(vk, 2), np.zeros((self.N - 1) * nd)] if nd else []
         if self.measured:
-            return np.concatenate([y, np.full(2 * self.nx, np.nan), u])
-        return np.concatenate([y, self._rest @ np.concatenate([y, u]), u])
+            return np.concatenate([y, np.full(2 * self.nx, np.nan), u] + tail)
+        return np.concatenate([y, self._rest @ np.concatenate([y, u, vk]), u] + tail)
 
     def measure(self, h: np.ndarray, out: np.ndarray, y: np.ndarray, primed: bool = True,
-                x: np.ndarray | None = None) -> None:
+                x: np.ndarray | None = None, v: np.ndarray | None = None,
+                v_preview: np.ndarray | None = None) -> None:
         """Write into ``out`` the history ``h`` with ``y_k`` (and, if measured, ``x_k``) in.
 
         ``primed=False`` (no measurement yet): a bumpless start, zero state increment.
-        ``x`` defaults to the state staged by :meth:`stage_state`.  ``h`` is not modified.
+        ``x`` defaults to the state staged by :meth:`stage_state`.  ``v`` and
+        ``v_preview`` as in :meth:`ofmpc.Predictor.measure`.  ``h`` is not modified.
         """
         ny, uslot = self.ny, self.input_slice
         out[uslot] = h[uslot]
+        if self.nd:
+            self._measure_disturbance(h, out, v, primed, v_preview)
         if self.measured:
             xk = self._staged if x is None else x
             if xk is None:
@@ -389,8 +464,25 @@ class StateSpacePredictor:
         elif primed:
             out[self._xs] = h[self._xs]
         else:
-            out[self._xs] = self._rest @ np.concatenate([y, h[uslot]])
+            vk = out[self._vo : self._vo + self.nd]
+            out[self._xs] = self._rest @ np.concatenate([y, h[uslot], vk])
         out[:ny] = y
+
+    def _measure_disturbance(self, h, out, v, primed, v_preview) -> None:
+        o, nd = self._vo, self.nd
+        old = h[o : o + nd].copy()
+        vk = old if v is None else v
+        out[o + nd : o + 2 * nd] = old if primed else vk
+        out[o : o + nd] = vk
+        slots = out[o + 2 * nd :]
+        if v_preview is None or v_preview.shape[0] == 0:
+            slots[:] = 0.0
+        else:
+            slots[:] = _dist._deviations(self, v_preview, vk)
+
+    def preview_response(self, v_future: Any, h: np.ndarray) -> np.ndarray:
+        """The extra free response of a preview of ``v`` (:meth:`ofmpc.Predictor.preview_response`)."""
+        return _dist.preview_response(self, v_future, h)
 
     def stage_state(self, x: np.ndarray | None) -> None:
         """Set (or clear) the measured ``x_k`` the next :meth:`measure` uses."""
@@ -423,6 +515,15 @@ def _matrix(value: Any, name: str) -> np.ndarray:
         arr = arr.reshape(1, 1)
     if arr.ndim != 2:
         raise DimensionError(f"{name}: expected a 2-D matrix, found shape {arr.shape}")
+    return arr
+
+
+def _samples(value: Any, size: int, name: str) -> np.ndarray:
+    arr = as_float_array(value, name)
+    if arr.ndim == 1 and size == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] != size:
+        raise DimensionError(f"{name}: expected shape (T, {size}), found {arr.shape}")
     return arr
 
 
