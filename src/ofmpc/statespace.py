@@ -481,7 +481,7 @@ class StateSpacePredictor:
             slots[:] = _dist._deviations(self, v_preview, vk)
 
     def preview_response(self, v_future: Any, h: np.ndarray) -> np.ndarray:
-        """The extra free response of a preview of ``v`` (:meth:`ofmpc.Predictor.preview_response`)."""
+        """The extra free response of a preview of ``v`` (as :class:`~ofmpc.Predictor`)."""
         return _dist.preview_response(self, v_future, h)
 
     def stage_state(self, x: np.ndarray | None) -> None:
