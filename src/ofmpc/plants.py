@@ -361,7 +361,8 @@ def as_plant(obj: object, dt: float | None = None) -> Plant:
         One of: an object that already satisfies :class:`Plant` (returned unchanged); a
         python-control ``StateSpace`` or ``TransferFunction`` (wrapped in
         :class:`ControlPlant`); an ARX model with attributes ``A`` (``(n, ny, ny)`` array),
-        ``B`` (``(n, ny, nu)`` array) and ``dt`` (wrapped in :class:`ARXPlant`).
+        ``B`` (``(n, ny, nu)`` array) and ``dt`` (wrapped in :class:`ARXPlant`; a model's
+        measured disturbances ``Bv`` become its last ``nd`` inputs).
     dt
         Sampling period. Needed for a continuous system; otherwise ``None`` or equal to the
         object's own ``dt``.
@@ -395,4 +396,8 @@ def as_plant(obj: object, dt: float | None = None) -> Plant:
         raise ConfigurationError(f"dt={dt!r} does not match the plant's own dt={own_dt!r}")
     if _is_plant(obj):
         return obj  # type: ignore[return-value]
-    return ARXPlant(obj.A, obj.B, own_dt)  # type: ignore[attr-defined]
+    B = obj.B  # type: ignore[attr-defined]
+    Bv = getattr(obj, "Bv", None)
+    if isinstance(Bv, np.ndarray) and Bv.ndim == 3 and Bv.shape[2]:
+        B = np.concatenate([B, Bv], axis=2)  # measured disturbances: the last inputs
+    return ARXPlant(obj.A, B, own_dt)  # type: ignore[attr-defined]

@@ -25,6 +25,9 @@ def simulate(
     *,
     input_disturbance: Any = None,
     output_disturbance: Any = None,
+    measured_disturbance: Any = None,
+    disturbance_inputs: Any = None,
+    disturbance_preview: bool = False,
     noise: Any = None,
     seed: int | None = None,
     u0: Any = None,
@@ -55,7 +58,21 @@ def simulate(
         Signals of time (see :mod:`ofmpc.signals`), constants or per-sample arrays.  The
         input disturbance adds to the plant input, the output disturbance to its output.
         An array of samples should cover the run (at least ``steps`` rows); see
-        ``hold_last`` for a shorter one.
+        ``hold_last`` for a shorter one.  Both are *unmeasured*: the controller is not
+        told of them.
+    measured_disturbance
+        A signal of time (as above) of ``nd`` channels: the plant's inputs beyond the
+        controller's ``nu`` (a python-control plant with ``nu + nd`` inputs, or an
+        :class:`~ofmpc.ARXModel` with ``Bv``).  It drives those inputs and, when the
+        controller's model has measured disturbances, goes to ``step(y, w, v=v_k)`` too
+        (feedforward); a controller without them (``model.without_disturbances()``) runs
+        on feedback alone.
+    disturbance_inputs
+        Which inputs of the plant are the measured disturbances (0-based indices;
+        default: the last ``nd``); the others take ``u`` in order.
+    disturbance_preview
+        Give the controller the preview ``v_{k+1} .. v_{k+N}`` of the measured
+        disturbance as well (``step(..., v_preview=...)``).
     noise
         Standard deviation (``>= 0``) of white measurement noise, scalar or per output;
         ``None``: none.
@@ -110,18 +127,22 @@ def simulate(
     unit = str(getattr(model, "time_unit", "s"))
     _check_plant_dt(plant, dt, unit)
     sim_plant = as_plant(plant, dt)
-    if (sim_plant.ny, sim_plant.nu) != (ny, nu):
-        raise DimensionError(
-            f"plant: expected {ny} outputs and {nu} inputs as the controller, found "
-            f"{sim_plant.ny} and {sim_plant.nu}"
-        )
+    manip, which, nd_ctrl = _plant_inputs(controller, sim_plant, measured_disturbance,
+                                          disturbance_inputs)
+    v_sig = None if not which else _signal(
+        0.0 if measured_disturbance is None else measured_disturbance, dt,
+        "measured_disturbance", len(which), steps, hold_last)
     ref = _signal(reference, dt, "reference", ny, steps, hold_last)
     d_in = _signal(input_disturbance, dt, "input_disturbance", nu, steps, hold_last)
     d_out = _signal(output_disturbance, dt, "output_disturbance", ny, steps, hold_last)
     sigma = _noise(noise, ny)
     u_init = np.zeros(nu) if u0 is None else _channels(u0, nu, "u0")
     rng = np.random.default_rng(seed)
-    sim_plant.reset(u_init)
+    u_plant = np.zeros(sim_plant.nu)
+    u_plant[manip] = u_init
+    if v_sig is not None:  # at rest with the disturbance's first value
+        u_plant[which] = np.broadcast_to(v_sig(0.0), (len(which),))
+    sim_plant.reset(u_plant)
     if reset:
         controller.reset(u=u_init)
     t = np.arange(steps) * dt
@@ -135,6 +156,7 @@ def simulate(
             ("w", ny),
             ("input_disturbance", nu),
             ("output_disturbance", ny),
+            ("measured_disturbance", len(which)),
         )
     }
     status = np.empty(steps, dtype=object)
@@ -152,9 +174,20 @@ def simulate(
             w = np.vstack([np.broadcast_to(ref(tk + j * dt), (ny,)) for j in range(1, N + 1)])
         else:
             w = w_now
-        u = controller.step(y_meas, w)
+        extra: dict[str, Any] = {}
+        if v_sig is not None:
+            vk = np.broadcast_to(v_sig(tk), (len(which),))
+            u_plant[which] = out["measured_disturbance"][k] = vk
+            if nd_ctrl:
+                extra["v"] = vk
+                if disturbance_preview:
+                    extra["v_preview"] = np.vstack([
+                        np.broadcast_to(v_sig(tk + j * dt), (len(which),))
+                        for j in range(1, N + 1)])
+        u = controller.step(y_meas, w, **extra)
         dk_in = np.broadcast_to(d_in(tk), (nu,))
-        sim_plant.advance(u + dk_in)
+        u_plant[manip] = u + dk_in
+        sim_plant.advance(u_plant)
         info = controller.last
         out["y"][k], out["y_true"][k], out["u"][k] = y_meas, y_true, u
         out["du"][k], out["w"][k] = u - u_prev, w_now
@@ -178,6 +211,48 @@ def simulate(
         limits=_limits(controller),
         **out,
     )
+
+
+def _plant_inputs(controller: Any, plant: Any, measured: Any,
+                  which: Any) -> tuple[list[int], list[int], int]:
+    """``(manipulated, disturbance, nd)``: the plant's inputs for ``u`` and for ``v``.
+
+    ``nd`` is the number of measured disturbances the controller's model takes (0: none,
+    the controller is not given ``v``).
+    """
+    from .disturbance import disturbance_columns
+
+    ny, nu = controller.ny, controller.nu
+    nd = int(getattr(getattr(controller, "predictor", None), "nd", 0) or 0)
+    extra = plant.nu - nu
+    if plant.ny != ny or extra < 0 or (extra and measured is None and which is None):
+        more = (f"; give measured_disturbance= for the plant's {extra} other inputs"
+                if plant.ny == ny and extra > 0 else "")
+        raise DimensionError(
+            f"plant: expected {ny} outputs and {nu} inputs as the controller, found "
+            f"{plant.ny} and {plant.nu}{more}"
+        )
+    if not extra:
+        if measured is not None or which is not None:
+            raise DimensionError(
+                f"measured_disturbance: the plant has {plant.nu} inputs, all taken by the "
+                f"controller's u; a plant with a measured disturbance has nu + nd inputs "
+                f"(an ARXModel with Bv, or a system with the disturbance as an input)"
+            )
+        return list(range(nu)), [], 0
+    dist = (list(range(nu, plant.nu)) if which is None
+            else disturbance_columns(which, plant.nu))
+    if len(dist) != extra:
+        raise DimensionError(
+            f"disturbance_inputs: expected {extra} indices (the plant's {plant.nu} inputs "
+            f"less the controller's {nu}), found {which!r}"
+        )
+    if nd and nd != extra:
+        raise DimensionError(
+            f"measured_disturbance: the controller's model takes {nd} measured "
+            f"disturbances, the plant {extra}"
+        )
+    return [j for j in range(plant.nu) if j not in dist], dist, nd
 
 
 def _check_controller(controller: Any) -> None:

@@ -66,6 +66,9 @@ class Trajectory:
     limits
         The controller's :class:`~ofmpc.Limits` (``None`` without limits); figures draw
         them.
+    measured_disturbance
+        The measured disturbance ``v_k`` that drove the plant, shape ``(len(t), nd)``
+        (``nd = 0`` columns in a run without one).
     """
 
     t: np.ndarray
@@ -85,6 +88,7 @@ class Trajectory:
     output_names: tuple[str, ...] = field(default=())
     time_unit: str = "s"
     limits: Limits | None = None
+    measured_disturbance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ny, nu = self.y.shape[1], self.u.shape[1]

@@ -41,6 +41,7 @@ __all__ = [
     "horizons",
     "input_sequences",
     "limit_sets",
+    "measured_disturbance_models",
     "mismatched_plants",
     "noise_filters",
     "references",
@@ -106,6 +107,7 @@ def arx_models(
     gain_range: tuple[float, float] = (0.5, 2.0),
     dt: float = 0.1,
     noise_filter: bool = False,
+    max_disturbances: int = 0,
 ) -> ARXModel:
     """Stable ARX models (eq. (4)), SISO or MIMO with ``nu >= ny``.
 
@@ -116,7 +118,9 @@ def arx_models(
     ``s`` in ``gain_range`` (full rank, condition <= ratio of the range); the ``B_i``
     spread it over the lags with a random shape.  ``max_delay > 0`` adds up to
     that many samples of dead time per input; ``noise_filter`` gives the model a noise
-    filter ``T`` drawn by :func:`noise_filters` (shrinking to none).
+    filter ``T`` drawn by :func:`noise_filters` (shrinking to none); ``max_disturbances``
+    gives it up to that many measured disturbances (``Bv``, shrinking to none; see
+    :func:`measured_disturbance_models`).
     """
     ny = draw(st.integers(1, max_ny)) if ny is None else ny
     nu = draw(st.integers(ny, ny + max_extra_inputs)) if nu is None else nu
@@ -138,11 +142,44 @@ def arx_models(
     R = draw(_array((n, ny, nu), -1.0, 1.0))
     scale = np.linalg.norm(B_sum) / math.sqrt(ny * nu)
     B = B_sum / n + scale * (R - R.mean(axis=0))
-    model = ARXModel(A=A, B=B, dt=dt, T=draw(noise_filters()) if noise_filter else None)
+    nd = draw(st.integers(0, max_disturbances))
+    Bv = draw(_disturbance_coefficients(A, nd)) if nd else None
+    model = ARXModel(A=A, B=B, dt=dt, T=draw(noise_filters()) if noise_filter else None, Bv=Bv)
     if max_delay:
         delays = draw(st.lists(st.integers(0, max_delay), min_size=nu, max_size=nu))
         model = model.with_delay(delays)
     return model
+
+
+@st.composite
+def _disturbance_coefficients(draw: Any, A: np.ndarray, nd: int) -> np.ndarray:
+    """``Bv`` of shape ``(m, ny, nd)`` with a steady-state gain in ``[0.3, 2]`` per column.
+
+    Up to two samples of dead time (leading zero coefficients); the lags spread the gain
+    with a random shape, as for ``B``.
+    """
+    n, ny = A.shape[0], A.shape[1]
+    lag = draw(st.integers(0, 2))
+    K = draw(_array((ny, nd), 0.3, 2.0)) * draw(
+        hnp.arrays(np.float64, (ny, nd), elements=st.sampled_from([-1.0, 1.0])))
+    total = (np.eye(ny) + A.sum(axis=0)) @ K
+    R = draw(_array((n, ny, nd), -1.0, 1.0))
+    Bv = np.zeros((n + lag, ny, nd))
+    Bv[lag:] = total / n + 0.5 * np.abs(total).max() * (R - R.mean(axis=0))
+    return Bv
+
+
+@st.composite
+def measured_disturbance_models(draw: Any, *, nd: int | None = None, max_nd: int = 2,
+                                **kwargs: Any) -> ARXModel:
+    """:func:`arx_models` with ``nd >= 1`` measured disturbances (``Bv``).
+
+    ``kwargs`` go to :func:`arx_models`; ``nd`` fixes the number (else ``1 .. max_nd``).
+    """
+    nd = draw(st.integers(1, max_nd)) if nd is None else nd
+    model = draw(arx_models(**kwargs))
+    Bv = draw(_disturbance_coefficients(model.A, nd))
+    return ARXModel(A=np.array(model.A), B=np.array(model.B), Bv=Bv, dt=model.dt, T=model.T)
 
 
 @st.composite
