@@ -211,6 +211,23 @@ def disturbance_columns(which: Any, total: int) -> list[int]:
 
 
 # -- run-time validation -------------------------------------------------------------------
+def measured_disturbance(pred: Any, v: Any, v_preview: Any) -> dict[str, np.ndarray]:
+    """The validated ``v``/``v_preview`` of a control step as keywords for ``measure``.
+
+    Empty when both are ``None`` (so a predictor without them is called as before).
+    Raises :class:`MeasurementError` naming the argument; nothing is changed.
+    """
+    out: dict[str, np.ndarray] = {}
+    if v is None and v_preview is None:
+        return out
+    nd = int(getattr(pred, "nd", 0))
+    if v is not None:
+        out["v"] = disturbance_signal(v, nd, "v")
+    if v_preview is not None:
+        out["v_preview"] = preview_signal(v_preview, nd, "v_preview")
+    return out
+
+
 def disturbance_signal(value: Any, nd: int, name: str = "v") -> np.ndarray:
     """A measured ``v_k`` as a float vector ``(nd,)``; :class:`MeasurementError` otherwise."""
     if not nd:
