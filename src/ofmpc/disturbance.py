@@ -189,6 +189,44 @@ def preview_response(pred: Any, v_future: Any, h: np.ndarray) -> np.ndarray:
     return pred.Pv @ _deviations(pred, fut, h[pred._vo : pred._vo + pred.nd])
 
 
+# -- state-space models (ofmpc.statespace) -------------------------------------------------
+def statespace_columns(pred: Any) -> np.ndarray:
+    """A state-space predictor's columns of ``M`` for ``[v_k, v_{k-1}]`` and the preview.
+
+    ``dv_k = v_k - v_{k-1}`` moves ``y_{k+j}`` by ``S^v_j dv_k`` (the step response of
+    ``v``); the preview's ``v_{k+j} - v_k`` by the Markov parameters ``C A^(l-1) Bv``.
+    """
+    A, C, Bv = pred.model.A, pred.model.C, pred.model.Bv
+    N, ny, nd = pred.N, pred.ny, pred.nd
+    H = np.zeros((N, ny, nd))  # H[m] = C A^m Bv
+    Ap = np.eye(pred.nx)
+    for m in range(N):
+        H[m] = C @ Ap @ Bv
+        Ap = Ap @ A
+    S = np.cumsum(H, axis=0)  # S[j-1] = sum_{m<j} C A^m Bv
+    out = np.zeros((N, ny, (N + 1) * nd))
+    out[:, :, :nd], out[:, :, nd : 2 * nd] = S, -S
+    for j in range(1, N):  # preview slot j: v_{k+j} - v_k reaches y_{k+l}, l > j
+        for l in range(j + 1, N + 1):
+            out[l - 1, :, (j + 1) * nd : (j + 2) * nd] = H[l - j - 1]
+    return out.reshape(N * ny, (N + 1) * nd)
+
+
+def statespace_measure(pred: Any, h: np.ndarray, out: np.ndarray, v: np.ndarray | None,
+                       primed: bool, v_preview: np.ndarray | None) -> None:
+    """A state-space predictor's ``v`` slots: ``[v_k, v_{k-1}]``, then the preview."""
+    o, nd = pred._vo, pred.nd
+    old = h[o : o + nd].copy()
+    vk = old if v is None else v
+    out[o + nd : o + 2 * nd] = old if primed else vk
+    out[o : o + nd] = vk
+    slots = out[o + 2 * nd :]
+    if v_preview is None or v_preview.shape[0] == 0:
+        slots[:] = 0.0
+    else:
+        slots[:] = _deviations(pred, v_preview, vk)
+
+
 # -- construction ----------------------------------------------------------------------------
 def disturbance_columns(which: Any, total: int) -> list[int]:
     """Validated ``disturbance_inputs``: distinct input indices, leaving one input at least."""

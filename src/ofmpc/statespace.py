@@ -338,7 +338,7 @@ class StateSpacePredictor:
         Sy[:, :ny] = np.tile(np.eye(ny), (self.N, 1))
         self.M = Sy + self._Phi @ self.dx_map  # f = y_k + Sx dx_k (eq. (19)-(22))
         if nd:
-            self.M[:, self._vo :] += self._disturbance_columns()
+            self.M[:, self._vo :] += _dist.statespace_columns(self)
         self.Pv = self.M[:, self._vo + 2 * nd :]  # the preview's columns (zero width: none)
         for mat in (self.M, self.G, self.dx_map, self.Pv):
             mat.setflags(write=False)
@@ -397,27 +397,6 @@ class StateSpacePredictor:
         return self._Phi.copy()
 
     # -- history ------------------------------------------------------------------------------
-    def _disturbance_columns(self) -> np.ndarray:
-        """Columns of ``M`` for ``[v_k, v_{k-1}]`` and the preview slots.
-
-        ``dv_k = v_k - v_{k-1}`` moves ``y_{k+j}`` by ``S^v_j dv_k`` (the step response of
-        ``v``); the preview's ``v_{k+j} - v_k`` by the Markov parameters ``C A^(l-1) Bv``.
-        """
-        A, C, Bv = self.model.A, self.model.C, self.model.Bv
-        N, ny, nd = self.N, self.ny, self.nd
-        H = np.zeros((N, ny, nd))  # H[m] = C A^m Bv
-        Ap = np.eye(self.nx)
-        for m in range(N):
-            H[m] = C @ Ap @ Bv
-            Ap = Ap @ A
-        S = np.cumsum(H, axis=0)  # S[j-1] = sum_{m<j} C A^m Bv
-        out = np.zeros((N, ny, (N + 1) * nd))
-        out[:, :, :nd], out[:, :, nd : 2 * nd] = S, -S
-        for j in range(1, N):  # preview slot j: v_{k+j} - v_k reaches y_{k+l}, l > j
-            for l in range(j + 1, N + 1):
-                out[l - 1, :, (j + 1) * nd : (j + 2) * nd] = H[l - j - 1]
-        return out.reshape(N * ny, (N + 1) * nd)
-
     @property
     def input_slice(self) -> slice:
         """Where ``u_{k-1}`` sits in the history vector."""
@@ -450,7 +429,7 @@ class StateSpacePredictor:
         ny, uslot = self.ny, self.input_slice
         out[uslot] = h[uslot]
         if self.nd:
-            self._measure_disturbance(h, out, v, primed, v_preview)
+            _dist.statespace_measure(self, h, out, v, primed, v_preview)
         if self.measured:
             xk = self._staged if x is None else x
             if xk is None:
@@ -467,18 +446,6 @@ class StateSpacePredictor:
             vk = out[self._vo : self._vo + self.nd]
             out[self._xs] = self._rest @ np.concatenate([y, h[uslot], vk])
         out[:ny] = y
-
-    def _measure_disturbance(self, h, out, v, primed, v_preview) -> None:
-        o, nd = self._vo, self.nd
-        old = h[o : o + nd].copy()
-        vk = old if v is None else v
-        out[o + nd : o + 2 * nd] = old if primed else vk
-        out[o : o + nd] = vk
-        slots = out[o + 2 * nd :]
-        if v_preview is None or v_preview.shape[0] == 0:
-            slots[:] = 0.0
-        else:
-            slots[:] = _dist._deviations(self, v_preview, vk)
 
     def preview_response(self, v_future: Any, h: np.ndarray) -> np.ndarray:
         """The extra free response of a preview of ``v`` (as :class:`~ofmpc.Predictor`)."""
