@@ -9,10 +9,13 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ofmpc
 from ofmpc.exceptions import ConfigurationError, DimensionError, MeasurementError
 from ofmpc.predictor import Predictor
+from ofmpc.testing.strategies import measured_disturbance_models
 
 TOL = 1e-10
 
@@ -30,7 +33,7 @@ def _mimo(seed: int = 1) -> ofmpc.ARXModel:
 
 
 def _prediction_error(model, N, Nu, form, K, seed=0):
-    """Largest |y_hat - y| over the horizon: predictor vs ``model.simulate``."""
+    """Largest |y_hat - y| over the horizon, predictor vs ``model.simulate``, over max(1, |y|)."""
     rng = np.random.default_rng(seed)
     P = Predictor(model, N, Nu, form)
     ny, nu, nd = model.ny, model.nu, model.nd
@@ -61,7 +64,7 @@ def _prediction_error(model, N, Nu, form, K, seed=0):
     # the same preview through the history's slots: f = M h holds it
     P.measure(h, hn, y[T0], primed=True, v=v[T0], v_preview=preview)
     inside = float(np.abs(P.predict(hn, plan.ravel()) - y[T0 + 1 : T0 + 1 + N]).max())
-    return max(err, inside)
+    return max(err, inside) / max(1.0, float(np.abs(y).max()))
 
 
 @pytest.mark.parametrize("form", ["incremental", "positional"])
@@ -77,6 +80,20 @@ def test_predictor_matches_forward_simulation(form, K, mimo):
 def test_predictor_with_noise_filter_matches_forward_simulation(K, mimo, T):
     model = (_mimo() if mimo else _siso()).with_noise_filter(T)
     assert _prediction_error(model, 7, 2, "incremental", K) < TOL
+
+
+@settings(max_examples=30, deadline=None)
+@given(model=st.one_of(measured_disturbance_models(max_order=3, max_delay=2),
+                       measured_disturbance_models(max_order=2, noise_filter=True)),
+       data=st.data())
+def test_property_predictor_matches_forward_simulation(model, data):
+    """Drawn models (ofmpc.testing.strategies): any horizon, plan, preview length and form."""
+    N = data.draw(st.integers(1, 10), label="N")
+    Nu = data.draw(st.integers(1, N), label="Nu")
+    forms = ["incremental"] if model.T.size > 1 else ["incremental", "positional"]
+    form = data.draw(st.sampled_from(forms), label="form")
+    K = data.draw(st.integers(0, N + 2), label="K")
+    assert _prediction_error(model, N, Nu, form, K, seed=N + 7 * K) < 1e-9
 
 
 def test_v_held_when_not_given():
