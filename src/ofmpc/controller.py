@@ -31,6 +31,7 @@ from ._validation import (
     from_control_hint,
     is_control_system,
 )
+from .disturbance import measured_disturbance
 from .exceptions import ConfigurationError, InvalidOptionError
 from .limits import Limits
 from .models import ARXModel
@@ -248,7 +249,8 @@ class MPC(Configurable, Persistence, Stepping):
 
     # -- the control step -----------------------------------------------------------------
     def step(
-        self, y: Any, w: Any, *, u_applied: Any = None, time_limit: float | None = None
+        self, y: Any, w: Any, *, v: Any = None, v_preview: Any = None, u_applied: Any = None,
+        time_limit: float | None = None,
     ) -> np.ndarray:
         """One control step: measured ``y_k`` and reference ``w`` in, ``u_k`` out (eq. (32)).
 
@@ -259,6 +261,14 @@ class MPC(Configurable, Persistence, Stepping):
         w
             Reference: a scalar, ``(ny,)`` (constant over the horizon) or a preview
             ``(K, ny)`` of ``w_{k+1}, ...`` (shorter previews hold their last value).
+        v
+            Measured disturbance ``v_k``, shape ``(nd,)``, for a model with measured
+            disturbances (``Bv``): the feedforward.  ``None`` holds the last one.
+        v_preview
+            Known future ``v_{k+1}, v_{k+2}, ...`` as rows ``(K, nd)`` (held at the last
+            row beyond ``K``); ``None``: ``v`` held at ``v_k`` over the horizon.  Both
+            enter the history, so the free response ``f = M h`` includes them
+            (:mod:`ofmpc.disturbance`).
         u_applied
             What the actuator really applied at the previous step, if it differs from the
             last command (saturation, manual mode): the history follows it (no wind-up).
@@ -268,7 +278,8 @@ class MPC(Configurable, Persistence, Stepping):
         Raises
         ------
         MeasurementError
-            A wrongly shaped, non-real or non-finite ``y``, ``w`` or ``u_applied``, an
+            A wrongly shaped, non-real or non-finite ``y``, ``w``, ``v``, ``v_preview`` or
+            ``u_applied``, an
             entry beyond ``1e150`` in magnitude, or data that make the plan overflow; the
             controller's state is left exactly as it was (retry, or :meth:`hold`).
         InvalidOptionError
@@ -276,7 +287,8 @@ class MPC(Configurable, Persistence, Stepping):
         """
         t0 = time.perf_counter()
         if (self._scalar and type(y) is float and type(w) is float and u_applied is None
-                and time_limit is None and -MAX_ABS <= y <= MAX_ABS
+                and time_limit is None and v is None and v_preview is None
+                and -MAX_ABS <= y <= MAX_ABS
                 and -MAX_ABS <= w <= MAX_ABS):
             return self._step1(y, w, t0)
         pred = self.predictor
@@ -284,6 +296,7 @@ class MPC(Configurable, Persistence, Stepping):
         yk = self._signal(y, ny, "y")
         wk = None if type(w) in (float, int) and bounded_scalar(w) else self._reference(w)
         ua = None if u_applied is None else self._signal(u_applied, nu, "u_applied")
+        dist = measured_disturbance(pred, v, v_preview)
         self._plausible(yk, w if wk is None else wk, ua)
         limit = self._options["time_limit"]
         if time_limit is not None:
@@ -297,7 +310,7 @@ class MPC(Configurable, Persistence, Stepping):
         dn = self._d_next
         hn = dn[ny:]
         uslot = pred.input_slice
-        pred.measure(self._d[ny:], hn, yk, self._primed)
+        pred.measure(self._d[ny:], hn, yk, self._primed, **dist)
         if ua is not None:
             hn[uslot] = ua
         u_prev = hn[uslot].copy()
@@ -309,7 +322,7 @@ class MPC(Configurable, Persistence, Stepping):
         return self._finish(t0, dn, hn, wvec, preview, u_prev, limit)
 
     # -- other verbs ------------------------------------------------------------------------
-    def hold(self, y: Any = None) -> np.ndarray:
+    def hold(self, y: Any = None, *, v: Any = None) -> np.ndarray:
         """Re-apply the last input (``du = 0``) and keep the bookkeeping consistent.
 
         Use it when a step was rejected and no valid measurement is at hand.  ``y`` (if
@@ -317,20 +330,23 @@ class MPC(Configurable, Persistence, Stepping):
         assumed unchanged for this sample.  The input history shifts as after a step with
         ``du = 0``, the plan is shifted by one move (for a later fallback), ``last`` has
         ``path == "hold"``.  Before the first measurement, ``hold(y)`` starts at rest from
-        ``y`` as :meth:`step` would, and ``hold()`` leaves the controller unprimed.
+        ``y`` as :meth:`step` would, and ``hold()`` leaves the controller unprimed.  ``v``
+        (a measured disturbance ``v_k``) enters the history as in :meth:`step`; ``None``
+        holds the last one.
 
         Raises
         ------
         MeasurementError
-            A bad ``y``; the state is left as it was.
+            A bad ``y`` or ``v``; the state is left as it was.
         """
         t0 = time.perf_counter()
         pred, ny, nu = self.predictor, self.ny, self.nu
         yk = self._h[:ny].copy() if y is None else self._signal(y, ny, "y")
+        dist = measured_disturbance(pred, v, None)
         h = self._h
         u = h[pred.input_slice].copy()
         # as step(): an unprimed controller (no measurement yet) starts at rest from y
-        pred.measure(h.copy(), h, yk, self._primed)
+        pred.measure(h.copy(), h, yk, self._primed, **dist)
         d_used = self._d.copy()  # d_k = [w; h_k] before u_k is shifted in, as in step()
         if self._plan is not None:
             self._plan = self._shifted(self._plan)

@@ -36,9 +36,11 @@ class StateSpaceMPC(MPC):
             )
         super().__init__(model, *args, **kwargs)  # type: ignore[arg-type]
 
-    def step(self, y: Any, w: Any, *, x: Any = None, u_applied: Any = None,
-             time_limit: float | None = None) -> np.ndarray:
+    def step(self, y: Any, w: Any, *, x: Any = None, v: Any = None, v_preview: Any = None,
+             u_applied: Any = None, time_limit: float | None = None) -> np.ndarray:
         """One control step; ``x`` is the measured state ``x_k`` (shape ``(nx,)``).
+
+        ``v`` and ``v_preview`` (measured disturbances) as in :meth:`MPC.step`.
 
         Raises
         ------
@@ -49,11 +51,12 @@ class StateSpaceMPC(MPC):
         pred = self.predictor
         pred.stage_state(self._state(x))
         try:
-            return super().step(y, w, u_applied=u_applied, time_limit=time_limit)
+            return super().step(y, w, v=v, v_preview=v_preview, u_applied=u_applied,
+                                time_limit=time_limit)
         finally:
             pred.stage_state(None)
 
-    def hold(self, y: Any = None, x: Any = None) -> np.ndarray:
+    def hold(self, y: Any = None, x: Any = None, *, v: Any = None) -> np.ndarray:
         """:meth:`MPC.hold`; without ``x`` a measured state is assumed unchanged."""
         pred = self.predictor
         if pred.measured and x is None:
@@ -62,7 +65,7 @@ class StateSpaceMPC(MPC):
         else:
             pred.stage_state(self._state(x))
         try:
-            return super().hold(y)
+            return super().hold(y, v=v)
         finally:
             pred.stage_state(None)
 
