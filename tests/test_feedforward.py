@@ -96,6 +96,16 @@ def test_unconstrained_feedforward_is_the_lstsq_plan(K, mimo, T):
     plan = np.linalg.lstsq(A, b, rcond=None)[0]
     np.testing.assert_allclose(mpc.last.plan.ravel(), plan, atol=TOL, rtol=0)
     np.testing.assert_allclose(mpc.last.y_pred.ravel(), f + G @ plan, atol=TOL, rtol=0)
+    # the fast path: limits that the plan meets (the soft output rows' bounds move with
+    # f = M h, preview included): the same plan, no QP
+    y_pred = (f + G @ plan).reshape(N, model.ny)
+    loose = ofmpc.Limits(du_min=-1e3, du_max=1e3, y_min=y_pred.min(axis=0) - 1e-3,
+                         y_max=y_pred.max(axis=0) + 1e-3, y_from=1)
+    twin = ofmpc.MPC(model, N=N, Nu=Nu, Qy=1.0, Qu=qu, limits=loose)
+    _drive(twin, model, 15)
+    twin.step(y[-1], w, v=v[-1], v_preview=preview, u_applied=u[-1])
+    assert twin.last.path == "fast"
+    np.testing.assert_allclose(twin.last.plan.ravel(), plan, atol=TOL, rtol=0)
 
 
 def test_feedforward_changes_the_plan():
@@ -112,8 +122,12 @@ def test_feedforward_changes_the_plan():
 
 @pytest.mark.parametrize("mimo", [False, True])
 @pytest.mark.parametrize("K", [0, 30])
-def test_plan_with_limits_is_the_independent_qp(mimo, K):
-    """Limits set to bind the unconstrained plan: the QP plan is Clarabel's on the same data."""
+@pytest.mark.parametrize("hard", [True, False])
+def test_plan_with_limits_is_the_independent_qp(mimo, K, hard):
+    """Limits set to bind the unconstrained plan: the QP plan is Clarabel's on the same data.
+
+    Soft output limits with a large exact penalty give the hard plan (module ``limits``).
+    """
     qpsolvers = pytest.importorskip("qpsolvers")
     model = _mimo() if mimo else _siso()
     N, Nu, qu = 10, 3, 0.2
@@ -132,7 +146,7 @@ def test_plan_with_limits_is_the_independent_qp(mimo, K):
     lim = dict(du_min=-0.8 * np.abs(plan0).max(), du_max=0.8 * np.abs(plan0).max(),
                u_min=-3.0, u_max=3.0, y_min=-np.inf, y_max=y_max)
     mpc = ofmpc.MPC(model, N=N, Nu=Nu, Qy=1.0, Qu=qu,
-                    limits=ofmpc.Limits(**lim, y_hard=True, y_from=1))
+                    limits=ofmpc.Limits(**lim, y_hard=hard, y_from=1, soft_weight=1e4))
     _drive(mpc, model, 14, seed=3, scale=0.4)
     mpc.step(y[-1], w, v=v[-1], v_preview=preview, u_applied=u[-1])
     H = G.T @ G + qu**2 * np.eye(Nu * nu)
@@ -150,6 +164,8 @@ def test_plan_with_limits_is_the_independent_qp(mimo, K):
     assert np.min(rhs - rows @ x) < 1e-6  # an output limit binds
     assert mpc.last.path == "qp" and mpc.last.rung == "configured"
     np.testing.assert_allclose(mpc.last.plan.ravel(), x, atol=1e-6, rtol=0)
+    if not hard:
+        assert float(np.max(mpc.last.slack, initial=0.0)) < 1e-7
 
 
 # -- bad input -------------------------------------------------------------------------------
