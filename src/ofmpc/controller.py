@@ -296,7 +296,8 @@ class MPC(Configurable, Persistence, Stepping):
         yk = self._signal(y, ny, "y")
         wk = None if type(w) in (float, int) and bounded_scalar(w) else self._reference(w)
         ua = None if u_applied is None else self._signal(u_applied, nu, "u_applied")
-        dist = measured_disturbance(pred, v, v_preview)
+        dist = None if v is None and v_preview is None else measured_disturbance(
+            pred, v, v_preview)
         self._plausible(yk, w if wk is None else wk, ua)
         limit = self._options["time_limit"]
         if time_limit is not None:
@@ -310,7 +311,10 @@ class MPC(Configurable, Persistence, Stepping):
         dn = self._d_next
         hn = dn[ny:]
         uslot = pred.input_slice
-        pred.measure(self._d[ny:], hn, yk, self._primed, **dist)
+        if dist is None:
+            pred.measure(self._d[ny:], hn, yk, self._primed)
+        else:  # measured disturbances into the history (ofmpc.disturbance)
+            pred.measure(self._d[ny:], hn, yk, self._primed, **dist)
         if ua is not None:
             hn[uslot] = ua
         u_prev = hn[uslot].copy()
