@@ -43,10 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import MAX_ABS, all_bounded, as_float_array
+from ._runtime import FINITE_MESSAGE, signal
+from ._validation import all_bounded, as_float_array
 from .exceptions import ConfigurationError, MeasurementError
-
-FINITE_MESSAGE = f"expected finite values of magnitude <= {MAX_ABS:g}"
 
 
 # -- layout --------------------------------------------------------------------------------
@@ -67,15 +66,22 @@ def measure(pred: Any, h: np.ndarray, out: np.ndarray, v: np.ndarray | None,
     """Write the ``v`` slots of ``out`` from ``h`` with ``v_k`` shifted in (``None``: held).
 
     ``v_preview`` (validated rows ``v_{k+1}, ...``) fills the preview slots; ``None``
-    zeros them.
+    zeros them.  ``out`` holds a copy of ``h``'s slots after those of the outputs (as
+    :meth:`~ofmpc.Predictor.measure` leaves it).
     """
-    _measure_values(pred, h, out, v, primed)
-    o = pred._vo + (pred.n + 1 + pred._p) * pred.nd
-    slots = out[o : o + (pred.N - 1) * pred.nd]
-    if v_preview is None or v_preview.shape[0] == 0:
-        slots[:] = 0.0
+    nd, o = pred.nd, pred._vo
+    if primed and not pred._p:  # the common case: shift the values (out = h here already)
+        end = o + (pred.n + 1) * nd
+        out[o + nd : end] = h[o : end - nd]
+        if v is not None:
+            out[o : o + nd] = v
     else:
-        slots[:] = _deviations(pred, v_preview, out[pred._vo : pred._vo + pred.nd])
+        _measure_values(pred, h, out, v, primed)
+    start = o + (pred.n + 1 + pred._p) * nd  # the preview slots, last in the history
+    if v_preview is None or v_preview.shape[0] == 0:
+        out[start:] = 0.0
+    else:
+        out[start:] = _deviations(pred, v_preview, out[o : o + nd])
 
 
 def _deviations(pred: Any, fut: np.ndarray, vk: np.ndarray) -> np.ndarray:
@@ -273,18 +279,7 @@ def disturbance_signal(value: Any, nd: int, name: str = "v") -> np.ndarray:
             f"{name}: this controller's model has no measured disturbances (nd = 0); give "
             "the model bv=/Bv= (or ARXModel.from_control(..., disturbance_inputs=...))"
         )
-    try:
-        arr = as_float_array(value, name)
-    except ValueError as exc:
-        raise MeasurementError(str(exc)) from exc
-    if arr.ndim == 0 and nd == 1:
-        arr = arr.reshape(1)
-    if arr.shape != (nd,):
-        raise MeasurementError(f"{name}: expected shape ({nd},) (one per measured "
-                               f"disturbance), found {arr.shape}")
-    if not all_bounded(arr):
-        raise MeasurementError(f"{name}: {FINITE_MESSAGE}, found {reprlib.repr(arr)}")
-    return arr
+    return signal(value, nd, name)  # the checks (and fast paths) of y and u_applied
 
 
 def preview_signal(value: Any, nd: int, name: str = "v_preview") -> np.ndarray:
