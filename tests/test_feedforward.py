@@ -306,3 +306,13 @@ def test_property_offset_free_with_v_on(data):
                           input_disturbance=d_in, output_disturbance=d_out,
                           measured_disturbance=v, disturbance_preview=True, hold_last=True)
     assert np.abs(traj.e[-tail:]).max() < 1e-6 * max(1.0, float(np.abs(ref).max()))
+
+
+def test_preview_helps_where_the_disturbance_is_faster_than_the_input():
+    """v acts at once, u after two samples: only a preview lets the plan cancel it."""
+    m = ofmpc.ARXModel(a=[-0.8], b=[0.0, 0.0, 0.2], bv=[0.2], dt=1.0)
+    v = np.where(np.arange(80) >= 30, 1.0, 0.0)
+    iae = [float(ofmpc.simulate(ofmpc.MPC(mod, N=20, Nu=5, Qu=0.1), m, 80,
+                                measured_disturbance=v, disturbance_preview=p).iae()[0])
+           for mod, p in ((m.without_disturbances(), False), (m, False), (m, True))]
+    assert iae[2] < 0.25 * iae[1] and iae[1] < 0.75 * iae[0]  # 0.128 < 0.699 < 1.223
