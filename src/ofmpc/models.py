@@ -8,6 +8,22 @@ Sign convention as the paper:
 
 with ``A_i`` of shape ``(ny, ny)`` and ``B_i`` of shape ``(ny, nu)``.  SISO is MIMO with
 ``ny = nu = 1``; ``nu > ny`` (over-actuated systems) is allowed.
+
+Measured disturbances
+---------------------
+A model may also have ``nd`` *measured disturbances* ``v`` (a feed flow, an ambient
+temperature: signals that are measured but not manipulated), entering as the inputs do:
+
+.. math::
+
+    y_k = \sum_{i=1}^{n} B_i u_{k-i} + \sum_{i=1}^{n} B^v_i v_{k-i}
+          - \sum_{i=1}^{n} A_i y_{k-i}
+
+with ``Bv_i`` of shape ``(ny, nd)`` (``bv=`` / ``Bv=``), no direct feedthrough (as for
+``u``: ``v_k`` is measured with ``y_k`` and first moves ``y_{k+1}``).  The name follows the
+state-space ``Bv`` (:class:`~ofmpc.statespace.StateSpaceModel`); ``C`` is not used because
+it already means the noise polynomial of the CARIMA model (this model's ``T``) and the
+output matrix of a state-space model.
 """
 
 from __future__ import annotations
@@ -17,13 +33,24 @@ from typing import Any
 
 import numpy as np
 
+from ._arx_args import (
+    _coefficients,
+    _control_names,
+    _disturbance_matrices,
+    _matrices,
+    _pad,
+    _past,
+    _samples,
+    channel_names,
+    noise_filter,
+)
 from ._validation import (
-    as_float_array,
     finite,
     from_control_hint,
     is_control_system,
     positive_float,
 )
+from .disturbance import disturbance_columns
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError
 
 
@@ -50,6 +77,13 @@ class ARXModel:
     time_unit
         Unit of ``dt`` and of time in figures (``"s"`` by default; ``"min"``, ``"ms"``,
         ...).  The library never converts it: signals of time are evaluated in it.
+    bv, Bv
+        Measured-disturbance coefficients (see the module docstring): SISO ``bv`` a 1-D
+        vector ``[bv_1, ..., bv_m]`` (one disturbance), MIMO ``Bv`` matrices
+        ``[Bv_1, ..., Bv_m]`` (each ``ny x nd``) or an array ``(m, ny, nd)``.  Default: no
+        measured disturbance (``nd = 0``).
+    disturbance_names
+        Names of the ``nd`` measured disturbances (default ``v1, v2, ...``).
     T
         Noise filter (the observer or *T polynomial* of GPC) ``[1, t_1, ..., t_m]``, the
         coefficients of :math:`T(z^{-1}) = 1 + t_1 z^{-1} + \dots + t_m z^{-m}`, stable
@@ -88,8 +122,11 @@ class ARXModel:
         output_names: Sequence[str] | None = None,
         time_unit: str = "s",
         T: Sequence[float] | np.ndarray | None = None,
+        bv: Sequence[float] | np.ndarray | None = None,
+        Bv: Any = None,
+        disturbance_names: Sequence[str] | None = None,
     ) -> None:
-        for value in (a, b, A, B):
+        for value in (a, b, A, B, bv, Bv):
             if is_control_system(value):
                 raise ConfigurationError(f"ARXModel: {from_control_hint(value)}")
         siso = a is not None or b is not None
@@ -119,13 +156,17 @@ class ARXModel:
             )
         if not np.any(B_arr):
             raise ConfigurationError("B: all input coefficients are zero; the input has no effect")
-        n = max(A_arr.shape[0], B_arr.shape[0])
+        Bv_arr = _disturbance_matrices(bv, Bv, siso, ny)
+        n = max(A_arr.shape[0], B_arr.shape[0], Bv_arr.shape[0])
         self.A = _pad(A_arr, n)
         self.B = _pad(B_arr, n)
-        self.A.setflags(write=False)
-        self.B.setflags(write=False)
+        self.Bv = _pad(Bv_arr, n)
+        for mat in (self.A, self.B, self.Bv):
+            mat.setflags(write=False)
         self.dt = positive_float(dt, "dt")
         self.input_names = channel_names(input_names, self.nu, "u", "input_names")
+        self.disturbance_names = channel_names(disturbance_names, self.nd, "v",
+                                               "disturbance_names")
         self.output_names = channel_names(output_names, self.ny, "y", "output_names")
         if not isinstance(time_unit, str) or not time_unit.strip():
             raise ConfigurationError(
@@ -147,6 +188,8 @@ class ARXModel:
         output_names: Sequence[str] | None = None,
         time_unit: str = "s",
         T: Sequence[float] | np.ndarray | None = None,
+        disturbance_inputs: Sequence[int] | None = None,
+        disturbance_names: Sequence[str] | None = None,
     ) -> ARXModel:
         """Convert a python-control ``TransferFunction`` or ``StateSpace``.
 
@@ -159,20 +202,36 @@ class ARXModel:
         coefficient.  ``input_names``, ``output_names``, ``time_unit`` and ``T`` are as
         in :class:`ARXModel`; names default to the system's own signal names when
         python-control has non-default ones.
+
+        ``disturbance_inputs`` lists the inputs of ``sys`` (0-based indices) that are
+        measured disturbances ``v`` rather than manipulated inputs: their columns become
+        ``Bv`` (in the order given), the others ``B``.  The whole system is sampled at
+        once, so ``delay`` (one per input of ``sys``, or per element) covers them too and
+        every output row keeps one common denominator.  The zero-order hold assumes
+        ``v`` constant between samples, as it is for ``u``: exact for a disturbance that
+        moves in steps at the samples (a step of the feed flow), an approximation of the
+        order of ``dt`` times its rate of change otherwise.
         """
         from .conversion import arx_from_control
 
         A, B, sample = arx_from_control(sys, dt=dt, delay=delay)
-        if input_names is None:
-            input_names = _control_names(sys, "input_labels", "u")
+        labels = _control_names(sys, "input_labels", "u")
+        dist = disturbance_columns(disturbance_inputs, B.shape[2])
+        manip = [j for j in range(B.shape[2]) if j not in dist]
+        if input_names is None and labels is not None:
+            input_names = [labels[j] for j in manip]
+        if disturbance_names is None and labels is not None and dist:
+            disturbance_names = [labels[j] for j in dist]
         if output_names is None:
             output_names = _control_names(sys, "output_labels", "y")
         return cls(
             A=A,
-            B=B,
+            B=B[:, :, manip],
+            Bv=B[:, :, dist] if dist else None,
             dt=sample,
             input_names=input_names,
             output_names=output_names,
+            disturbance_names=disturbance_names,
             time_unit=time_unit,
             T=T,
         )
@@ -184,7 +243,7 @@ class ARXModel:
         the T-filtered predictor (:class:`~ofmpc.Predictor`).
         """
         return ARXModel(A=np.array(self.A), B=np.array(self.B), dt=self.dt, **self.metadata(),
-                        T=T)
+                        T=T, **self._disturbances())
 
     def with_delay(self, delay: int | Sequence[int]) -> ARXModel:
         """The same model with ``delay`` extra samples of input dead time (per input or all)."""
@@ -195,7 +254,21 @@ class ARXModel:
         for j, dj in enumerate(d):
             B[dj : dj + self.n, :, j] = self.B[:, :, j]
         return ARXModel(A=np.array(self.A), B=B, dt=self.dt, **self.metadata(),
+                        T=self.T, **self._disturbances())
+
+    def without_disturbances(self) -> ARXModel:
+        """The same model without its measured disturbances (``Bv`` dropped, ``nd = 0``).
+
+        A controller of it has no feedforward: the disturbance's effect is then met by
+        the feedback alone (for comparisons, as in ``examples/wood_berry_feedforward.py``).
+        """
+        return ARXModel(A=np.array(self.A), B=np.array(self.B), dt=self.dt, **self.metadata(),
                         T=self.T)
+
+    def _disturbances(self) -> dict[str, Any]:
+        if not self.nd:
+            return {}
+        return {"Bv": np.array(self.Bv), "disturbance_names": self.disturbance_names}
 
     def metadata(self) -> dict[str, Any]:
         """``input_names``, ``output_names`` and ``time_unit`` as keyword arguments.
@@ -226,6 +299,11 @@ class ARXModel:
         return int(self.B.shape[2])
 
     @property
+    def nd(self) -> int:
+        """Number of measured disturbances ``v`` (0 without them)."""
+        return int(self.Bv.shape[2])
+
+    @property
     def a(self) -> np.ndarray:
         """SISO denominator coefficients ``[a_1, ..., a_n]``."""
         self._require_siso("a")
@@ -236,6 +314,25 @@ class ARXModel:
         """SISO numerator coefficients ``[b_1, ..., b_n]``."""
         self._require_siso("b")
         return self.B[:, 0, 0].copy()
+
+    @property
+    def bv(self) -> np.ndarray:
+        """SISO measured-disturbance coefficients ``[bv_1, ..., bv_n]`` (one disturbance)."""
+        if self.ny != 1 or self.nd != 1:
+            raise ConfigurationError(
+                "bv: defined for one output and one measured disturbance; use .Bv"
+            )
+        return self.Bv[:, 0, 0].copy()
+
+    def disturbance_dcgain(self) -> np.ndarray:
+        """Steady-state gain ``(I + sum A_i)^{-1} sum Bv_i`` of ``v``, shape ``(ny, nd)``."""
+        den = np.eye(self.ny) + self.A.sum(axis=0)
+        try:
+            return np.linalg.solve(den, self.Bv.sum(axis=0))
+        except np.linalg.LinAlgError as exc:
+            raise IllPosedProblemError(
+                "disturbance_dcgain: I + sum A_i is singular (integrating model)"
+            ) from exc
 
     def _require_siso(self, what: str) -> None:
         if self.ny != 1 or self.nu != 1:
@@ -271,136 +368,48 @@ class ARXModel:
         u: Any,
         y_past: Any = None,
         u_past: Any = None,
+        *,
+        v: Any = None,
+        v_past: Any = None,
     ) -> np.ndarray:
         """Open-loop response ``y_0 .. y_{T-1}`` to inputs ``u_0 .. u_{T-1}``.
 
         ``y_k`` uses ``u_{k-1}, ..., u_{k-n}`` (no direct feedthrough).  ``y_past`` and
         ``u_past`` hold the ``n`` samples before ``k = 0``, oldest first (shape
-        ``(n, ny)`` and ``(n, nu)``, zeros by default).
+        ``(n, ny)`` and ``(n, nu)``, zeros by default).  ``v`` (shape ``(T, nd)``) and
+        ``v_past`` (``(n, nd)``) are the measured disturbances, as ``u`` (zeros by
+        default).
 
         Returns
         -------
         y : ndarray, shape ``(T, ny)``
         """
-        n, ny, nu = self.n, self.ny, self.nu
-        u_arr = as_float_array(u, "u")
-        if u_arr.ndim == 1 and nu == 1:
-            u_arr = u_arr[:, None]
-        if u_arr.ndim != 2 or u_arr.shape[1] != nu:
-            raise DimensionError(f"u: expected shape (T, {nu}), found {u_arr.shape}")
+        n, ny, nu, nd = self.n, self.ny, self.nu, self.nd
+        u_arr = _samples(u, nu, "u")
+        T = u_arr.shape[0]
+        v_arr = np.zeros((T, nd)) if v is None else _samples(v, nd, "v")
+        if v_arr.shape[0] != T:
+            raise DimensionError(f"v: expected {T} samples as u, found {v_arr.shape[0]}")
         yp = _past(y_past, (n, ny), "y_past")
         up = _past(u_past, (n, nu), "u_past")
-        T = u_arr.shape[0]
+        vp = _past(v_past, (n, nd), "v_past")
         ys = np.vstack([yp, np.zeros((T, ny))])
         us = np.vstack([up, u_arr])
+        vs = np.vstack([vp, v_arr])
         for k in range(T):
             kk = k + n
             acc = np.zeros(ny)
             for i in range(1, n + 1):
-                acc += self.B[i - 1] @ us[kk - i] - self.A[i - 1] @ ys[kk - i]
+                acc += (self.B[i - 1] @ us[kk - i] + self.Bv[i - 1] @ vs[kk - i]
+                        - self.A[i - 1] @ ys[kk - i])
             ys[kk] = acc
         return ys[n:]
 
     def __repr__(self) -> str:
         tail = f", T={self.T.tolist()}" if self.T.size > 1 else ""
-        if self.ny == self.nu == 1:
-            return f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}, dt={self.dt}{tail})"
-        return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}, dt={self.dt}{tail})"
-
-
-def noise_filter(T: Any) -> np.ndarray:
-    r"""The validated noise filter ``[1, t_1, ..., t_m]`` (read-only; ``[1.]`` for ``None``).
-
-    Raises
-    ------
-    ConfigurationError
-        ``T`` is not a finite 1-D vector, does not start with 1, or is not stable (a root
-        of :math:`z^m + t_1 z^{m-1} + \dots + t_m` on or outside the unit circle: the
-        filter :math:`1/T` of the past data would diverge).
-    """
-    if T is None:
-        out = np.ones(1)
-    else:
-        out = finite(_coefficients(T, "T"), "T").copy()
-        if out[0] != 1.0:
-            raise ConfigurationError(
-                f"T: expected a noise filter starting with 1 ([1, t_1, ..., t_m], monic), "
-                f"found {out.tolist()}; divide it by its first coefficient"
-            )
-        out = np.trim_zeros(out, "b")
-        if out.size > 1:
-            rho = float(np.max(np.abs(np.roots(out))))
-            if rho >= 1.0:
-                raise ConfigurationError(
-                    f"T: expected a stable filter (roots of z^m + t_1 z^(m-1) + ... inside the "
-                    f"unit circle), found {out.tolist()} with a root of modulus {rho:.6g}"
-                )
-    out.setflags(write=False)
-    return out
-
-
-def channel_names(
-    names: Sequence[str] | None, size: int, prefix: str, name: str
-) -> tuple[str, ...]:
-    """Validated channel names: ``size`` distinct non-empty strings.
-
-    The default ``prefix1 .. prefix{size}`` when ``names`` is ``None``.
-    """
-    if names is None:
-        return tuple(f"{prefix}{j + 1}" for j in range(size))
-    if isinstance(names, str):
-        names = [names]
-    out = tuple(names)
-    if len(out) != size:
-        raise DimensionError(f"{name}: expected {size} names (one per channel), found {len(out)}")
-    for item in out:
-        if not isinstance(item, str) or not item.strip():
-            raise ConfigurationError(f"{name}: expected non-empty strings, found {item!r}")
-    if len(set(out)) != size:
-        raise ConfigurationError(f"{name}: expected distinct names, found {list(out)}")
-    return out
-
-
-def _control_names(sys: Any, attr: str, prefix: str) -> list[str] | None:
-    """python-control's signal names unless they are its defaults (``u[0]``, ``y[0]``)."""
-    labels = list(getattr(sys, attr, None) or [])
-    if not labels or all(lab == f"{prefix}[{j}]" for j, lab in enumerate(labels)):
-        return None
-    return [str(lab) for lab in labels]
-
-
-def _past(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
-    if value is None:
-        return np.zeros(shape)
-    arr = as_float_array(value, name)
-    if arr.size != shape[0] * shape[1]:
-        raise DimensionError(f"{name}: expected shape {shape} (oldest first), found {arr.shape}")
-    return finite(arr.reshape(shape), name)
-
-
-def _coefficients(value: Any, name: str) -> np.ndarray:
-    arr = as_float_array(value, name)
-    if arr.ndim == 0:
-        arr = arr.reshape(1)
-    if arr.ndim != 1 or arr.size == 0:
-        raise DimensionError(
-            f"{name}: expected a non-empty 1-D coefficient vector, found shape {arr.shape}"
-        )
-    return arr
-
-
-def _matrices(value: Any, name: str) -> np.ndarray:
-    arr = as_float_array(value, name)
-    if arr.ndim == 2:  # a single matrix: first-order model
-        arr = arr[None]
-    if arr.ndim != 3 or arr.shape[0] == 0:
-        raise DimensionError(
-            f"{name}: expected a list of matrices (shape (n, rows, cols)), found shape {arr.shape}"
-        )
-    return arr
-
-
-def _pad(arr: np.ndarray, n: int) -> np.ndarray:
-    out = np.zeros((n,) + arr.shape[1:])
-    out[: arr.shape[0]] = arr
-    return out
+        if self.ny == self.nu == 1 and self.nd <= 1:
+            dist = f", bv={self.bv.tolist()}" if self.nd else ""
+            return (f"ARXModel(a={self.a.tolist()}, b={self.b.tolist()}{dist}, dt={self.dt}"
+                    f"{tail})")
+        dist = f", nd={self.nd}" if self.nd else ""
+        return f"ARXModel(n={self.n}, ny={self.ny}, nu={self.nu}{dist}, dt={self.dt}{tail})"
