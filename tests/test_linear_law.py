@@ -202,3 +202,41 @@ def test_the_controller_verbs_for_the_filter_and_the_law():
     assert law.dt == 0.1 and law.ninputs == 2 and law.noutputs == 1
     with pytest.raises(_o.exceptions.ConfigurationError, match="^T: the noise filter needs"):
         _o.MPC(object(), N=10, T=[1, -0.8])  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("mimo", [False, True])
+def test_law_of_a_measured_disturbance_model_takes_v_as_its_third_input(mimo):
+    """(w, y, v) -> u, exact to the controller's moves with v stepping; the loop with the
+    model is stable (no mode left at 1 by a held v) and its radius is the feedback law's."""
+    from ofmpc.testing import closed_loop_radius
+
+    rng = np.random.default_rng(3)
+    if mimo:
+        A = [np.diag([-0.9, -0.6]), np.diag([0.2, 0.05])]
+        B = [rng.standard_normal((2, 2)) for _ in range(2)]
+        Bv = [np.zeros((2, 1)), rng.standard_normal((2, 1)), rng.standard_normal((2, 1))]
+        model = ofmpc.ARXModel(A=A, B=B, Bv=Bv, dt=1.0)
+    else:
+        model = ofmpc.ARXModel(a=[-1.5, 0.6], b=[0.1, 0.05], bv=[0.0, 0.2, 0.1], dt=1.0)
+    mpc = ofmpc.MPC(model, N=12, Nu=4, Qu=0.4)
+    law = linear_law(mpc)
+    ny, nd = mpc.ny, model.nd
+    assert law.ninputs == 2 * ny + nd and law.input_labels[-nd:][0].startswith("v[")
+    mpc.reset(y=np.zeros(ny), u=np.zeros(mpc.nu))
+    for _ in range(5):
+        mpc.step(rng.normal(size=ny), rng.normal(size=ny), v=rng.normal(size=nd))
+    x = mpc.state()["history"].copy()
+    A_, B_, C_, D_ = (np.asarray(m) for m in (law.A, law.B, law.C, law.D))
+    worst = scale = 0.0
+    for k in range(50):
+        w, y, v = rng.normal(size=ny), rng.normal(size=ny), np.full(nd, float(k // 10))
+        u = mpc.step(y, w, v=v)
+        d = np.concatenate([w, y, v])
+        worst = max(worst, float(np.abs(u - (C_ @ x + D_ @ d)).max()))
+        scale = max(scale, float(np.abs(u).max()))
+        x = A_ @ x + B_ @ d
+    assert worst <= 1e-10 * max(1.0, scale), (worst, scale)
+    radius = closed_loop_radius(mpc, model.without_disturbances())
+    feedback = closed_loop_radius(ofmpc.MPC(model.without_disturbances(), N=12, Nu=4, Qu=0.4),
+                                  model.without_disturbances())
+    assert radius < 1.0 and abs(radius - feedback) < 1e-6

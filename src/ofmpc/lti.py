@@ -45,7 +45,8 @@ __all__ = ["law_matrices", "linear_law", "loop_margins", "model_system"]
 def law_matrices(mpc: MPC) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(A, B, C, D)`` of :func:`linear_law`.
 
-    ``B`` and ``D`` have the ``w`` columns first, then the ``y`` columns.
+    ``B`` and ``D`` have the ``w`` columns first, then the ``y`` columns, then (a model
+    with measured disturbances) the ``v`` columns.
     """
     pred = mpc.predictor
     if getattr(pred, "measured", False):
@@ -59,34 +60,40 @@ def law_matrices(mpc: MPC) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     L = Fh.copy()
     if pred.form == "incremental":
         L[:, pred.input_slice] += np.eye(nu)
-    S, E = np.empty((H, H)), np.empty((H, ny))
+    nd = int(getattr(pred, "nd", 0))  # measured disturbances: a third input v_k
+    S, E, Ev = np.empty((H, H)), np.empty((H, ny)), np.empty((H, nd))
     Ph, Pu = np.empty((H, H)), np.empty((H, nu))
     out, zero_y, zero_u, zero_h = np.empty(H), np.zeros(ny), np.zeros(nu), np.zeros(H)
+    vz = {"v": np.zeros(nd)} if nd else {}
     for i, e in enumerate(np.eye(H)):
-        pred.measure(e, out, zero_y, True)
+        pred.measure(e, out, zero_y, True, **vz)
         S[:, i] = out
         h = e.copy()
         pred.push_input(h, zero_u)
         Ph[:, i] = h
     for j, e in enumerate(np.eye(ny)):
-        pred.measure(zero_h, out, e, True)
+        pred.measure(zero_h, out, e, True, **vz)
         E[:, j] = out
+    for j, e in enumerate(np.eye(nd)):
+        pred.measure(zero_h, out, zero_y, True, v=e)
+        Ev[:, j] = out
     for j, e in enumerate(np.eye(nu)):
         h = zero_h.copy()
         pred.push_input(h, e)
         Pu[:, j] = h
     N_ = Ph + Pu @ L
     A = N_ @ S
-    B = np.hstack([Pu @ Fw, N_ @ E])
+    B = np.hstack([Pu @ Fw, N_ @ E, N_ @ Ev])
     C = L @ S
-    D = np.hstack([Fw, L @ E])
+    D = np.hstack([Fw, L @ E, L @ Ev])
     return A, B, C, D
 
 
 def linear_law(mpc: MPC) -> control.StateSpace:
     """The unconstrained law of ``mpc`` as a discrete python-control ``StateSpace``.
 
-    Inputs ``[w_k; y_k]`` (``2 ny``: a constant reference, then the measurement), outputs
+    Inputs ``[w_k; y_k]`` (``2 ny``: a constant reference, then the measurement; a model
+    with measured disturbances adds ``v_k``, ``nd`` more, last), outputs
     ``u_k`` (``nu``), sampling period ``mpc.model.dt``, state the controller's committed
     history (module docstring).  From the state ``mpc.state()["history"]`` it gives the
     moves :meth:`MPC.step` gives while no limit is active (on the fast path or without
@@ -107,8 +114,12 @@ def linear_law(mpc: MPC) -> control.StateSpace:
     A, B, C, D = law_matrices(mpc)
     names_y = list(getattr(mpc.model, "output_names", [f"y{j + 1}" for j in range(mpc.ny)]))
     names_u = list(getattr(mpc.model, "input_names", [f"u{j + 1}" for j in range(mpc.nu)]))
+    nd = B.shape[1] - 2 * mpc.ny
+    names_v = list(getattr(mpc.model, "disturbance_names", None) or
+                   [f"v{j + 1}" for j in range(nd)])[:nd]
     return control.ss(A, B, C, D, float(mpc.model.dt),
-                      inputs=[f"w[{n}]" for n in names_y] + [f"y[{n}]" for n in names_y],
+                      inputs=[f"w[{n}]" for n in names_y] + [f"y[{n}]" for n in names_y]
+                      + [f"v[{n}]" for n in names_v],
                       outputs=[f"u[{n}]" for n in names_u], name="mpc_law")
 
 
@@ -147,7 +158,7 @@ def loop_margins(mpc: MPC, points: int = 2000) -> dict[str, float]:
     """
     law = linear_law(mpc)
     ny, nu = mpc.ny, mpc.nu
-    L = -1.0 * (law[:, ny:] * model_system(mpc))
+    L = -1.0 * (law[:, ny : 2 * ny] * model_system(mpc))  # the y inputs (v: not in the loop)
     dt = float(mpc.model.dt)
     A, B, C, D = (np.asarray(m, dtype=float) for m in (L.A, L.B, L.C, L.D))
     I_x = np.eye(A.shape[0])

@@ -104,7 +104,7 @@ def _closed_loop_with_law(mpc: Any, plant: ARXModel) -> np.ndarray:
     Ac, Bc, Cc, Dc = law_matrices(mpc)
     ny, nu, n_p = mpc.ny, mpc.nu, plant.n
     Ly, Lu, H = max(n_p, 1), max(n_p - 1, 0), Ac.shape[0]
-    By, Dy = Bc[:, ny:], Dc[:, ny:]
+    By, Dy = Bc[:, ny : 2 * ny], Dc[:, ny : 2 * ny]  # the y inputs (v, if any, is zero)
     Ap, Bp = plant.A, plant.B
 
     def advance(X: np.ndarray) -> np.ndarray:
