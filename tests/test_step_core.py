@@ -172,3 +172,21 @@ def test_the_vector_and_general_routes_give_the_same_moves_bit_for_bit():
         with pytest.raises(MeasurementError, match="^y: "):
             lean.step(bad, np.zeros(3))
         assert lean.state()["history"].tolist() == before["history"].tolist()
+
+
+@pytest.mark.parametrize("form", ["incremental", "positional"])
+@pytest.mark.parametrize("limits", [None, Limits(du_min=-0.05, du_max=0.05, u_min=-1.0,
+                                                 u_max=2.0, y_max=1.02)])
+def test_the_siso_float_route_equals_the_array_route_in_both_forms(form, limits):
+    """Python floats (the scalar route where it applies) and (1,) arrays: the same moves,
+    paths and plans, bit for bit, in both forms, with and without limits."""
+    a, b = MPC(PAPER, N=10, Qu=0.3, form=form, limits=limits), MPC(
+        PAPER, N=10, Qu=0.3, form=form, limits=limits)
+    y = y1 = u1 = 0.0  # the model as the plant (eq. (34)), a load of 0.01 on the output
+    for k in range(120):
+        w = 1.0 if k < 60 else -0.5
+        ua, ub = a.step(y, w), b.step(np.array([y]), np.array([w]))
+        assert ua.tolist() == ub.tolist() and a.last.path == b.last.path, k
+        assert a.last.z.tolist() == b.last.z.tolist()
+        u = float(ua[0])
+        y, y1, u1 = 1.81 * y - 0.82 * y1 + 0.0047 * u + 0.0044 * u1 + 0.01, y, u

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import numbers
 from typing import TYPE_CHECKING, Any
@@ -10,13 +11,13 @@ import numpy as np
 
 from .exceptions import BackendNotAvailable, ConfigurationError, InvalidOptionError
 from .fastpath import FastPath
+from .predictor import Predictor
 from .problem import ProblemData
 from .refine import ActiveSetCheck
 from .solvers import Backend, available_backends, default_qp_backend, get_backend
 
 if TYPE_CHECKING:
     from .limits import Limits
-    from .predictor import Predictor
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "fast_path": True,
@@ -105,6 +106,45 @@ class Built:
                 self.rungs.append(Rung("softened", soft, [b.fresh() for b in chain], R,
                                        tol, owner))
         self.constrained = self.qp is not None and (P.has_constraints or not options["fast_path"])
+
+    def runtime(self, predictor: Any, options: dict[str, Any]) -> Runtime:
+        """The step's set-up beyond the problem (:class:`Runtime`)."""
+        return Runtime(predictor, self.problem, self.fastpath, options)
+
+
+class Runtime:
+    """What a step reads of its configuration besides the problem (set-up, once)."""
+
+    __slots__ = ("u_window", "fingerprint", "finite_by_bound", "yshape", "scalar")
+
+    def __init__(self, predictor: Any, P: ProblemData, fp: FastPath,
+                 options: dict[str, Any]) -> None:
+        # the plausibility window of u_applied: the amplitude range widened by its width
+        # (or by the option u_window); the data range where an input has no limit
+        rng, lim, nu = options["data_range"], P.limits, predictor.nu
+        lo = np.full(nu, -np.inf) if lim is None else lim.u_min
+        hi = np.full(nu, np.inf) if lim is None else lim.u_max
+        width = options["u_window"]
+        if width is None:
+            width = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(hi - lo, 1.0), rng)
+        self.u_window = (np.where(np.isfinite(lo), lo - width, -rng),
+                         np.where(np.isfinite(hi), hi + width, rng))
+        self.fingerprint = hashlib.sha1(predictor.M.tobytes() + predictor.G.tobytes()
+                                        + P.A_v.tobytes()).hexdigest()[:16]
+        # The plan is refused when it is not finite or beyond ~1e154 (its square would
+        # overflow).  For data within the data range, a plan map whose rows have absolute
+        # sums below 1e150 / data_range proves it here, once (the per-step check then
+        # runs only on the array route's general case).
+        K = fp.gain[0] if fp.gain is not None else fp.gain_matrix()
+        rows = np.abs(K).sum(axis=1).max(initial=0.0) if K.size else 0.0
+        self.finite_by_bound = bool(rows * max(rng, 1.0) < 1e150)
+        self.yshape = (predictor.ny,)
+        #: the scalar route: one output, one input, the incremental form (its plan's first
+        #: entry is du_k), the plain ARX history (no noise filter, no extra slots), called
+        #: with Python floats
+        self.scalar = (predictor.ny == 1 and predictor.nu == 1 and type(predictor) is Predictor
+                       and predictor.form == "incremental" and not predictor._p
+                       and predictor.history_size == 2 * predictor.n + 1)
 
 
 def _check_budget(chain: list[Backend], time_limit: float | None) -> None:

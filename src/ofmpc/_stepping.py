@@ -18,6 +18,7 @@ import numpy as np
 from scipy.linalg.lapack import dtrtrs
 
 from ._ladder import Outcome, QPSteps
+from .disturbance import measured_disturbance
 from .exceptions import MeasurementError
 from .problem import project1
 from .solvers import Solution, Status
@@ -40,6 +41,13 @@ class Stepping(QPSteps):
     k: int
 
     def _plausible(self, y: Any, w: Any, ua: np.ndarray | None) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _signal(self, value: Any, size: int, name: str) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    @property
+    def _h(self) -> np.ndarray:  # pragma: no cover - MPC defines it
         raise NotImplementedError
 
     def _step1(self, y: float, w: float, t0: float) -> np.ndarray:
@@ -204,6 +212,44 @@ class Stepping(QPSteps):
         self._info = None
         return u.copy()
 
+
+
+    def hold(self, y: Any = None, *, v: Any = None) -> np.ndarray:
+        """Re-apply the last input (``du = 0``) and keep the bookkeeping consistent.
+
+        Use it when a step was rejected and no valid measurement is at hand.  ``y`` (if
+        given and valid) enters the output history; otherwise the last measured output is
+        assumed unchanged for this sample.  The input history shifts as after a step with
+        ``du = 0``, the plan is shifted by one sample (:func:`ofmpc.blocking.shift`: one
+        move, or one block with move blocking; for a later fallback), ``last`` has
+        ``path == "hold"``.  Before the first measurement, ``hold(y)`` starts at rest from
+        ``y`` as :meth:`step` would, and ``hold()`` leaves the controller unprimed.  ``v``
+        (a measured disturbance ``v_k``) enters the history as in :meth:`step`; ``None``
+        holds the last one.
+
+        Raises
+        ------
+        MeasurementError
+            A bad ``y`` or ``v``; the state is left as it was.
+        """
+        t0 = time.perf_counter()
+        pred = self.predictor
+        ny, nu = pred.ny, pred.nu
+        yk = self._h[:ny].copy() if y is None else self._signal(y, ny, "y")
+        dist = measured_disturbance(pred, v, None)
+        h = self._h
+        u = h[pred.input_slice].copy()
+        # as step(): an unprimed controller (no measurement yet) starts at rest from y
+        pred.measure(h.copy(), h, yk, self._primed, **dist)
+        d_used = self._d.copy()  # d_k = [w; h_k] before u_k is shifted in, as in step()
+        if self._plan is not None:
+            self._plan = self._shifted(self._plan)
+        z = np.zeros(self.problem.nz)
+        if pred.form == "positional":
+            z[: self.problem.nv] = np.tile(u, pred.Nu)
+        return self._commit(h, u, self._primed or y is not None, t0, (
+            np.zeros(nu), z, Status.OPTIMAL, "hold", "hold", "", 0, 0.0, 0.0, "", None,
+            self.problem, d_used, None, None))
 
 
 _QR_SOLVED = Solution(x=np.zeros(0), status=Status.OPTIMAL, raw_status="solved")

@@ -13,7 +13,6 @@ One control step (DESIGN.md, "Data flow of one control step"):
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -37,7 +36,7 @@ from .exceptions import ConfigurationError, InvalidOptionError
 from .limits import Limits
 from .models import ARXModel
 from .predictor import Form, Predictor
-from .solvers import Backend, Status
+from .solvers import Backend
 from .stepinfo import PATHS, StepInfo
 
 if TYPE_CHECKING:
@@ -144,31 +143,10 @@ class MPC(Configurable, Persistence, Stepping):
         self._constrained = built.constrained
         self._unbounded = [b.name for r in built.rungs for b in r.backends
                            if not b.supports_time_limit]
-        pred, P, fp = self.predictor, built.problem, built.fastpath
-        # the plausibility window of u_applied: the amplitude range widened by its width
-        # (or by the option u_window); the data range where an input has no limit
-        rng, lim = self._options["data_range"], P.limits
-        lo = np.full(self.nu, -np.inf) if lim is None else lim.u_min
-        hi = np.full(self.nu, np.inf) if lim is None else lim.u_max
-        width = self._options["u_window"]
-        if width is None:
-            width = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(hi - lo, 1.0), rng)
-        self._u_window = (np.where(np.isfinite(lo), lo - width, -rng),
-                          np.where(np.isfinite(hi), hi + width, rng))
-        self._fingerprint = hashlib.sha1(
-            pred.M.tobytes() + pred.G.tobytes() + P.A_v.tobytes()).hexdigest()[:16]
-        # The plan is refused when it is not finite or beyond ~1e154 (its square would
-        # overflow).  For data within the data range, a plan map whose rows have absolute
-        # sums below 1e150 / data_range proves it here, once (the per-step check then
-        # runs only on the array route's general case).
-        K = fp.gain[0] if fp.gain is not None else fp.gain_matrix()
-        rows = np.abs(K).sum(axis=1).max(initial=0.0) if K.size else 0.0
-        self._finite_by_bound = bool(rows * max(rng, 1.0) < 1e150)
-        #: the scalar route: one output, one input, the plain ARX history (no noise
-        #: filter, no extra slots), called with Python floats
-        self._yshape = (pred.ny,)
-        self._scalar = (pred.ny == 1 and pred.nu == 1 and type(pred) is Predictor
-                        and not pred._p and pred.history_size == 2 * pred.n + 1)
+        run = built.runtime(self.predictor, self._options)
+        self._u_window, self._fingerprint = run.u_window, run.fingerprint
+        self._finite_by_bound, self._yshape, self._scalar = (
+            run.finite_by_bound, run.yshape, run.scalar)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -353,42 +331,6 @@ class MPC(Configurable, Persistence, Stepping):
         return self._finish(t0, dn, hn, wvec, preview, u_prev, limit)
 
     # -- other verbs ------------------------------------------------------------------------
-    def hold(self, y: Any = None, *, v: Any = None) -> np.ndarray:
-        """Re-apply the last input (``du = 0``) and keep the bookkeeping consistent.
-
-        Use it when a step was rejected and no valid measurement is at hand.  ``y`` (if
-        given and valid) enters the output history; otherwise the last measured output is
-        assumed unchanged for this sample.  The input history shifts as after a step with
-        ``du = 0``, the plan is shifted by one sample (:func:`ofmpc.blocking.shift`: one
-        move, or one block with move blocking; for a later fallback), ``last`` has
-        ``path == "hold"``.  Before the first measurement, ``hold(y)`` starts at rest from
-        ``y`` as :meth:`step` would, and ``hold()`` leaves the controller unprimed.  ``v``
-        (a measured disturbance ``v_k``) enters the history as in :meth:`step`; ``None``
-        holds the last one.
-
-        Raises
-        ------
-        MeasurementError
-            A bad ``y`` or ``v``; the state is left as it was.
-        """
-        t0 = time.perf_counter()
-        pred, ny, nu = self.predictor, self.ny, self.nu
-        yk = self._h[:ny].copy() if y is None else self._signal(y, ny, "y")
-        dist = measured_disturbance(pred, v, None)
-        h = self._h
-        u = h[pred.input_slice].copy()
-        # as step(): an unprimed controller (no measurement yet) starts at rest from y
-        pred.measure(h.copy(), h, yk, self._primed, **dist)
-        d_used = self._d.copy()  # d_k = [w; h_k] before u_k is shifted in, as in step()
-        if self._plan is not None:
-            self._plan = self._shifted(self._plan)
-        z = np.zeros(self.problem.nz)
-        if self.form == "positional":
-            z[: self.problem.nv] = np.tile(u, self.Nu)
-        return self._commit(h, u, self._primed or y is not None, t0, (
-            np.zeros(nu), z, Status.OPTIMAL, "hold", "hold", "", 0, 0.0, 0.0, "", None,
-            self.problem, d_used, None, None))
-
     def unconstrained_gain(self, first_move: bool = False) -> np.ndarray:
         """The gain ``K = R1^{-1} K_c1`` of the unconstrained plan ``v = K d`` (eq. (31)).
 
