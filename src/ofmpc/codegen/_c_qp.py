@@ -1,0 +1,287 @@
+r"""C99 text of the generated QP: a dense dual active-set method (Goldfarb-Idnani).
+
+The condensed QP ``min 1/2 z'Hz + g'z`` with every finite bound written as one
+inequality ``n_i' z >= b_i`` (box bounds, then the rows of ``C``, lower bounds with
+``n_i = C_j``, upper ones with ``n_i = -C_j``).  D. Goldfarb and A. Idnani, "A numerically
+stable dual method for solving strictly convex quadratic programs", Math. Programming 27
+(1983); the factor updates follow the QuadProg++ formulation: ``J = L^{-T} Q`` (``H = L L'``
+factored at export, ``J0 = L^{-T}`` a constant) and the upper-triangular ``R`` of the
+active normals, both updated by Givens reflections when a constraint enters or leaves.
+
+Warm start: the previous step's working set is rebuilt (independent normals only), the
+equality-constrained optimum on it computed, and constraints with negative multipliers
+dropped; the dual method continues from that pair.  Every change of the active set counts
+as one iteration, capped by ``MAXIT``; the plan is then verified (primal feasibility,
+multiplier signs, stationarity, to ``KKT_TOL``) as ``ofmpc.refine`` verifies a solver's.
+"""
+
+QP = r"""
+#define JA(i, j) s->J[(i) * NZ + (j)]
+#define RA(i, j) s->R[(i) * NZ + (j)]
+
+static inline real bscale(real b) { return rmax((real)1, RABS(b)); }
+
+static inline real hyp(real a, real b)
+{
+    real x = RABS(a), y = RABS(b);
+    real big = rmax(x, y), small = rmin(x, y);
+    if (big == 0) return 0;
+    small /= big;
+    return big * RSQRT(1 + small * small);
+}
+
+/* Problem.step_vectors and Problem.recovering: g, the row bounds, each b_i */
+static void qp_vectors(@P@_state *s, const real *up, const real *lo, const real *hi, int out)
+{
+    const real *hn = s->d + NY;
+    for (int i = 0; i < NV; i++) s->g[i] = dot(KG + i * ND, s->d, ND);
+    for (int i = NV; i < NZ; i++) s->g[i] = (real)G_SLACK;
+    for (int j = 0; j < MH; j++) {
+        real sh = dot(ROW_O + j * NU, up, NU);
+        s->lrow[j] = CL0[j] - sh;
+        s->urow[j] = CU0[j] - sh;
+    }
+    for (int j = MH; j < MC; j++) {
+        real fy = dot(MSOFT + (j - MH) * HS, hn, HS);
+        s->lrow[j] = CL0[j] - fy;
+        s->urow[j] = CU0[j] - fy;
+    }
+    if (out) {
+        for (int j = 0; j < MH; j++) {
+            int c = ROW_CH[j];
+            if (!(lo[c] > hi[c])) continue;
+            real move = lo[c] > 0 ? hi[c] : lo[c];
+            if (move < 0) s->urow[j] = rmax(s->urow[j], move);
+            else s->lrow[j] = rmin(s->lrow[j], move);
+        }
+    }
+    for (int i = 0; i < MI; i++) {
+        int j = CI_ROW[i];
+        s->b[i] = j < 0 ? CI_B0[i] : (CI_SIGN[i] > 0 ? s->lrow[j] : -s->urow[j]);
+    }
+}
+
+static inline real slack(const real *x, int i, real b)
+{
+    int k = CI_BOX[i];
+    return (k >= 0 ? (real)CI_SIGN[i] * x[k] : dot(CI_N + i * NZ, x, NZ)) - b;
+}
+
+/* dd = J' n_ip; returns |dd[iq:]|^2 in *tail and |dd|^2 in *all */
+static void jtn(@P@_state *s, int ip, int iq, real *tail, real *all)
+{
+    real t = 0, a = 0;
+    int k = CI_BOX[ip];
+    for (int j = 0; j < NZ; j++) {
+        real acc = 0;
+        if (k >= 0) {
+            acc = (real)CI_SIGN[ip] * JA(k, j);
+        } else {
+            for (int i = 0; i < NZ; i++) acc += JA(i, j) * CI_N[ip * NZ + i];
+        }
+        s->dd[j] = acc;
+        a += acc * acc;
+        if (j >= iq) t += acc * acc;
+    }
+    *tail = t;
+    *all = a;
+}
+
+/* the constraint of dd enters: dd[iq:] reflected into dd[iq], J updated, R grows */
+static int add_constraint(@P@_state *s, int iq)
+{
+    real *d = s->dd;
+    for (int j = NZ - 1; j >= iq + 1; j--) {
+        real cc = d[j - 1], ss = d[j], h = hyp(cc, ss);
+        if (h == 0) continue;
+        d[j] = 0;
+        ss /= h;
+        cc /= h;
+        if (cc < 0) { cc = -cc; ss = -ss; d[j - 1] = -h; } else { d[j - 1] = h; }
+        real xny = ss / (1 + cc);
+        for (int k = 0; k < NZ; k++) {
+            real t1 = JA(k, j - 1), t2 = JA(k, j);
+            JA(k, j - 1) = t1 * cc + t2 * ss;
+            JA(k, j) = xny * (t1 + JA(k, j - 1)) - t2;
+        }
+    }
+    for (int i = 0; i <= iq; i++) RA(i, iq) = d[i];
+    return iq + 1;
+}
+
+/* the active constraint at position l leaves (the pending one at iq moves down) */
+static int delete_constraint(@P@_state *s, int l, int iq)
+{
+    for (int i = l; i < iq - 1; i++) {
+        s->A[i] = s->A[i + 1];
+        s->u[i] = s->u[i + 1];
+        for (int j = 0; j < NZ; j++) RA(j, i) = RA(j, i + 1);
+    }
+    s->A[iq - 1] = s->A[iq];
+    s->u[iq - 1] = s->u[iq];
+    s->A[iq] = -1;
+    s->u[iq] = 0;
+    for (int j = 0; j < iq; j++) RA(j, iq - 1) = 0;
+    iq--;
+    for (int j = l; j < iq; j++) {
+        real cc = RA(j, j), ss = RA(j + 1, j), h = hyp(cc, ss);
+        if (h == 0) continue;
+        cc /= h;
+        ss /= h;
+        RA(j + 1, j) = 0;
+        if (cc < 0) { RA(j, j) = -h; cc = -cc; ss = -ss; } else { RA(j, j) = h; }
+        real xny = ss / (1 + cc);
+        for (int k = j + 1; k < iq; k++) {
+            real t1 = RA(j, k), t2 = RA(j + 1, k);
+            RA(j, k) = t1 * cc + t2 * ss;
+            RA(j + 1, k) = xny * (t1 + RA(j, k)) - t2;
+        }
+        for (int k = 0; k < NZ; k++) {
+            real t1 = JA(k, j), t2 = JA(k, j + 1);
+            JA(k, j) = t1 * cc + t2 * ss;
+            JA(k, j + 1) = xny * (JA(k, j) + t1) - t2;
+        }
+    }
+    return iq;
+}
+
+/* the working set ws rebuilt, negative multipliers dropped; x = J1 t - J2 J2' g */
+static int warm_start(@P@_state *s, int nws)
+{
+    real *t = s->r, *u = s->u, *e = s->zd;
+    int iq = 0;
+    for (int w = 0; w < nws; w++) {
+        real tail, all;
+        int ip = s->ws[w];
+        jtn(s, ip, iq, &tail, &all);
+        if (!(tail > (real)DEP_TOL * all)) continue;
+        iq = add_constraint(s, iq);
+        s->A[iq - 1] = ip;
+        s->act[ip] = 1;
+    }
+    for (int pass = 0; pass <= NZ; pass++) {
+        int worst = -1;
+        for (int i = 0; i < iq; i++) {  /* R' t = b_A */
+            real acc = s->b[s->A[i]];
+            for (int k = 0; k < i; k++) acc -= RA(k, i) * t[k];
+            t[i] = acc / RA(i, i);
+        }
+        for (int i = iq - 1; i >= 0; i--) {  /* R u = t + J1' g */
+            real acc = t[i];
+            for (int k = 0; k < NZ; k++) acc += JA(k, i) * s->g[k];
+            for (int j = i + 1; j < iq; j++) acc -= RA(i, j) * u[j];
+            u[i] = acc / RA(i, i);
+            if (u[i] < 0 && (worst < 0 || u[i] < u[worst])) worst = i;
+        }
+        if (worst < 0) break;
+        s->act[s->A[worst]] = 0;
+        s->A[iq] = -1;
+        u[iq] = 0;
+        iq = delete_constraint(s, worst, iq);
+    }
+    for (int j = 0; j < NZ; j++) {
+        real acc = 0;
+        if (j >= iq)
+            for (int k = 0; k < NZ; k++) acc -= JA(k, j) * s->g[k];
+        e[j] = j < iq ? t[j] : acc;
+    }
+    for (int k = 0; k < NZ; k++) s->v[k] = dot(&JA(k, 0), e, NZ);
+    return iq;
+}
+
+/* the library's check of a plan (ofmpc.refine): feasible, signs, stationary */
+static int verify(@P@_state *s, int iq)
+{
+    const real *x = s->v, *g = s->g;
+    real gscale = 1, hz = 0, res = 0;
+    for (int i = 0; i < NZ; i++) gscale = rmax(gscale, RABS(g[i]));
+    for (int i = 0; i < MI; i++)
+        if (!(slack(x, i, s->b[i]) >= -(real)KKT_TOL * bscale(s->b[i]))) return @PU@_INACCURATE;
+    for (int k = 0; k < iq; k++)
+        if (!(s->u[k] >= -(real)KKT_TOL * gscale)) return @PU@_INACCURATE;
+    for (int i = 0; i < NZ; i++) {
+        real hzi = dot(HQ + i * NZ, x, NZ), ri = hzi + g[i];
+        for (int k = 0; k < iq; k++) ri -= s->u[k] * CI_N[s->A[k] * NZ + i];
+        hz = rmax(hz, RABS(hzi));
+        res = RABS(ri) > res || ri != ri ? RABS(ri) : res;
+    }
+    return res <= (real)KKT_TOL * rmax(gscale, hz) ? @PU@_OPTIMAL : @PU@_INACCURATE;
+}
+
+/* one step of the dual method from the constraint ip: 1 entered, 0 a partial step,
+   -1 infeasible */
+static int dual_step(@P@_state *s, int ip, int *iq)
+{
+    real *x = s->v, *u = s->u, *r = s->r, *z = s->zd;
+    real tail, all, t1 = 0;
+    int n = *iq, l = -1;
+    jtn(s, ip, n, &tail, &all);
+    for (int k = 0; k < NZ; k++) {  /* primal direction z = J2 d2 */
+        real acc = 0;
+        for (int j = n; j < NZ; j++) acc += JA(k, j) * s->dd[j];
+        z[k] = acc;
+    }
+    for (int i = n - 1; i >= 0; i--) {  /* dual direction R r = d1 */
+        real acc = s->dd[i];
+        for (int j = i + 1; j < n; j++) acc -= RA(i, j) * r[j];
+        r[i] = acc / RA(i, i);
+    }
+    for (int k = 0; k < n; k++) {
+        if (r[k] > 0 && (l < 0 || u[k] / r[k] < t1)) { t1 = u[k] / r[k]; l = k; }
+    }
+    int primal = tail > (real)DEP_TOL * all;
+    if (!primal && l < 0) return -1;
+    real t2 = primal ? -s->sv[ip] / tail : 0;
+    int partial = !primal || (l >= 0 && t1 < t2);
+    real t = partial ? t1 : t2;
+    if (primal)
+        for (int k = 0; k < NZ; k++) x[k] += t * z[k];
+    for (int k = 0; k < n; k++) u[k] -= t * r[k];
+    u[n] += t;
+    if (!partial) {
+        *iq = add_constraint(s, n);
+        s->act[ip] = 1;
+        return 1;
+    }
+    s->act[s->A[l]] = 0;
+    *iq = delete_constraint(s, l, n);
+    s->sv[ip] = slack(x, ip, s->b[ip]);
+    return 0;
+}
+
+/* the QP of this step (qp_vectors first): plan in s->v, status returned */
+static int qp_solve(@P@_state *s)
+{
+    int iq, it = 0, status = @PU@_ITERATION_LIMIT;
+    memcpy(s->J, J0, sizeof s->J);
+    memset(s->act, 0, sizeof s->act);
+    iq = warm_start(s, WARM_START ? s->nws : 0);
+    for (int pass = 0; pass <= MAXIT; pass++) {
+        int ip = -1;
+        real worst = -(real)FEAS_TOL;
+        for (int i = 0; i < MI; i++) {
+            s->sv[i] = slack(s->v, i, s->b[i]);
+            if (s->act[i]) continue;
+            real q = s->sv[i] / bscale(s->b[i]);
+            if (q < worst) { worst = q; ip = i; }
+        }
+        if (ip < 0) { status = verify(s, iq); break; }
+        s->u[iq] = 0;
+        s->A[iq] = ip;
+        int entered = 0;
+        while (!entered && it < MAXIT) {
+            it++;
+            entered = dual_step(s, ip, &iq);
+            if (entered < 0) { s->iterations = it; s->nws = 0; return @PU@_INFEASIBLE; }
+        }
+        if (!entered) {  /* the cap: the iterate is accepted only if it verifies */
+            status = verify(s, iq) == @PU@_OPTIMAL ? @PU@_OPTIMAL : @PU@_ITERATION_LIMIT;
+            break;
+        }
+    }
+    s->iterations = it;
+    s->nws = status == @PU@_OPTIMAL ? iq : 0;
+    for (int k = 0; k < s->nws; k++) s->ws[k] = s->A[k];
+    return status;
+}
+"""

@@ -1,0 +1,133 @@
+"""The one adapter between a controller's internals and the code generator.
+
+Everything the generated C needs is read here, and only here, into a plain
+:class:`StepData` of arrays; the emitter never touches the controller.  When the step core
+changes its data layout, this module is the one to update.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ..controller import MPC
+from ..exceptions import ConfigurationError
+from ..models import ARXModel
+from ..predictor import Predictor
+
+
+@dataclass(frozen=True)
+class StepData:
+    """The constant data of one controller's step, as plain arrays (see :func:`extract`).
+
+    Sizes: ``ny, nu, n`` (model), ``nv = Nu nu`` (plan), ``ns`` (slacks), ``nz = nv + ns``,
+    ``hs`` (history length), ``o`` (where ``u_{k-1}`` sits in the history).
+    """
+
+    ny: int
+    nu: int
+    n: int
+    N: int
+    Nu: int
+    nv: int
+    ns: int
+    nz: int
+    hs: int
+    o: int
+    #: the unconstrained plan: ``R v = K_c1 [w; h]`` (R upper triangular), or ``gain``
+    R: np.ndarray
+    K_c1: np.ndarray
+    gain: np.ndarray | None
+    #: the fast-path rows: a plan with zero slacks meets every limit iff ``W v + E h <= c``
+    W: np.ndarray
+    E: np.ndarray
+    c: np.ndarray
+    #: the QP ``min 1/2 z'Hz + g'z``, ``l <= C z <= u``, ``lb <= z <= ub``
+    H: np.ndarray
+    C: np.ndarray
+    l0: np.ndarray
+    u0: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    m_hard: int
+    row_O: np.ndarray
+    row_channel: np.ndarray
+    M_soft: np.ndarray
+    K_g: np.ndarray
+    g_slack: float
+    #: per-input hard limits of the first move (``+-inf`` where none)
+    du_min: np.ndarray
+    du_max: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    has_limits: bool
+    constrained: bool
+    fast_path: bool
+    warm_start: bool
+    kkt_tol: float
+    data_range: float
+    u_window: tuple[np.ndarray, np.ndarray]
+
+
+def refuse_reason(mpc: object) -> str | None:
+    """Why ``mpc`` cannot be generated as C (None when it can)."""
+    if type(mpc) is not MPC:
+        return (f"mpc: expected an ofmpc.MPC, found {type(mpc).__name__} (adaptive and "
+                "state-space controllers are not generated)")
+    if not isinstance(mpc.model, ARXModel) or type(mpc.predictor) is not Predictor:
+        return "mpc: only ARX models are generated (state-space models are not)"
+    if mpc.form != "incremental":
+        return "form: only the incremental form is generated (positional is not)"
+    if mpc.predictor.T.size > 1:
+        return "T: a noise filter is not generated (T filters need the filtered history)"
+    if mpc.problem.hard_outputs:
+        return ("limits.y_hard: hard output limits (their relaxation ladder) are not "
+                "generated; use soft output limits")
+    if mpc.options["time_limit"] is not None:
+        return ("time_limit: a step budget in seconds is not generated; the C QP has an "
+                "iteration cap (max_iter) instead")
+    return None
+
+
+def extract(mpc: MPC) -> StepData:
+    """Read the constant data of ``mpc``'s step (its configuration as it is now).
+
+    Raises
+    ------
+    ConfigurationError
+        A configuration the generator does not support; the message names it.
+    """
+    why = refuse_reason(mpc)
+    if why is not None:
+        raise ConfigurationError(why)
+    pred, P, opts = mpc.predictor, mpc.problem, mpc.options
+    nu, ny = pred.nu, pred.ny
+    lim = P.limits
+    inf = np.full(nu, np.inf)
+    R = np.array(mpc._R, dtype=float)
+    gain = None
+    if opts["explicit_gain"]:
+        gain = scipy.linalg.solve_triangular(R, np.eye(P.nv)) @ P.K_c1
+    fast_W, fast_E, fast_c = P._fast_W, P._fast_E, P._fast_c
+    lo_win, hi_win = mpc._u_window
+    return StepData(
+        ny=ny, nu=nu, n=pred.n, N=pred.N, Nu=pred.Nu, nv=P.nv, ns=P.ns, nz=P.nz,
+        hs=pred.history_size, o=pred.input_slice.start,
+        R=R, K_c1=np.array(P.K_c1), gain=gain,
+        W=np.array(fast_W), E=np.array(fast_E), c=np.array(fast_c),
+        H=np.array(P.H), C=np.array(P.C), l0=np.array(P.l0), u0=np.array(P.u0),
+        lb=np.array(P.lb), ub=np.array(P.ub), m_hard=int(P.m_hard),
+        row_O=np.array(P.row_O), row_channel=np.array(P.row_channel, dtype=int),
+        M_soft=np.array(pred.M[P.f_idx]), K_g=np.array(P.K_g),
+        g_slack=0.5 * float(P.soft_weight),
+        du_min=inf * -1 if lim is None else np.array(lim.du_min),
+        du_max=inf if lim is None else np.array(lim.du_max),
+        u_min=inf * -1 if lim is None else np.array(lim.u_min),
+        u_max=inf if lim is None else np.array(lim.u_max),
+        has_limits=lim is not None, constrained=bool(mpc._constrained),
+        fast_path=bool(opts["fast_path"]), warm_start=bool(opts["warm_start"]),
+        kkt_tol=float(opts["kkt_tol"]), data_range=float(opts["data_range"]),
+        u_window=(np.array(lo_win, dtype=float), np.array(hi_win, dtype=float)),
+    )

@@ -1,0 +1,102 @@
+"""Run a generated controller and its Python original side by side on one closed loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..plants import as_plant
+from ._stepper import CompiledMPC, load_state
+
+
+@dataclass(frozen=True)
+class Lockstep:
+    """What :func:`lockstep` recorded, one entry per step.
+
+    Attributes
+    ----------
+    deviation
+        ``max |u_python - u_c|`` of each step.
+    paths, statuses
+        ``(python, c)`` pairs of each step's path and status value.
+    iterations
+        The C QP's iterations of each step.
+    u
+        The Python controller's inputs (the loop's), shape ``(steps, nu)``.
+    y
+        The measured outputs given to both, shape ``(steps, ny)``.
+    """
+
+    deviation: np.ndarray
+    paths: list[tuple[str, str]]
+    statuses: list[tuple[str, str]]
+    iterations: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+
+    @property
+    def worst(self) -> float:
+        """The largest deviation of a first move."""
+        return float(self.deviation.max(initial=0.0))
+
+    @property
+    def disagreements(self) -> list[int]:
+        """Steps whose path or status differ."""
+        return [k for k, (p, s) in enumerate(zip(self.paths, self.statuses, strict=True))
+                if p[0] != p[1] or s[0] != s[1]]
+
+
+def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: int, *,
+             d_in: np.ndarray | None = None, d_out: np.ndarray | None = None,
+             sync: bool = True, u0: Any = None, u_applied: Any = None) -> Lockstep:
+    """Drive ``plant`` with ``mpc`` and step ``stepper`` on the same measurements.
+
+    Parameters
+    ----------
+    mpc, stepper
+        The Python controller and its generated twin; both are reset first (at rest at
+        ``u0``, default zeros).
+    plant
+        Anything :func:`ofmpc.plants.as_plant` takes (``dt`` from ``mpc.model``).
+    w
+        The reference per step, shape ``(steps, ny)``.
+    d_in, d_out
+        Input and output disturbances per step (default none).
+    sync
+        Give the stepper the Python controller's :meth:`~ofmpc.MPC.state` before each
+        step: every step then starts from the same state, so the comparison is of the
+        step itself.  ``False``: both run free, and the rounding differences accumulate
+        through the controllers' own integrators (``u_k = u_{k-1} + du_k``).
+    u_applied
+        ``None`` or a function ``u -> the input the actuator applies``: the loop applies
+        it and both controllers are told (``u_applied``) at the next step.
+    """
+    ny, nu = mpc.ny, mpc.nu
+    p = as_plant(plant, mpc.model.dt)
+    zeros = np.zeros(nu) if u0 is None else np.broadcast_to(np.asarray(u0, float), (nu,))
+    p.reset(np.array(zeros))
+    mpc.reset(u=zeros)
+    stepper.reset(u=zeros)
+    d_in = np.zeros((steps, nu)) if d_in is None else d_in
+    d_out = np.zeros((steps, ny)) if d_out is None else d_out
+    dev, iters = np.empty(steps), np.empty(steps, dtype=int)
+    us, ys = np.empty((steps, nu)), np.empty((steps, ny))
+    paths, statuses = [], []
+    applied = None
+    for k in range(steps):
+        y = p.output() + d_out[k]
+        if sync:
+            load_state(stepper, mpc.state())
+        u = mpc.step(y, w[k], u_applied=applied)
+        uc = stepper.step(y, w[k], u_applied=applied)
+        info = mpc.last
+        dev[k] = float(np.abs(u - uc).max())
+        iters[k] = stepper.iterations
+        paths.append((info.path, stepper.path))
+        statuses.append((info.status.value, stepper.status.value if stepper.status else ""))
+        applied = None if u_applied is None else np.asarray(u_applied(u), dtype=float)
+        p.advance((u if applied is None else applied) + d_in[k])
+        us[k], ys[k] = u, y
+    return Lockstep(dev, paths, statuses, iters, us, ys)

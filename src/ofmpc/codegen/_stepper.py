@@ -1,0 +1,188 @@
+"""The Python side of a compiled controller: ``step(y, w)`` over ctypes."""
+
+from __future__ import annotations
+
+import ctypes
+import reprlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._validation import as_float_array
+from ..exceptions import ConfigurationError, MeasurementError
+from ..solvers import Status
+
+#: C status codes -> :class:`~ofmpc.Status` (``-1``, a rejected input, raises instead)
+STATUSES = {0: Status.OPTIMAL, 1: Status.INACCURATE, 2: Status.INFEASIBLE,
+            3: Status.ITERATION_LIMIT, 4: Status.TIME_LIMIT, 5: Status.ERROR}
+#: C path codes -> ``StepInfo.path``
+PATHS = {0: "unconstrained", 1: "fast", 2: "qp", 3: "fallback", 4: "recovery", 5: "hold",
+         -1: ""}
+REJECTED = -1
+
+
+def _committed(real: Any, hs: int, nv: int, nza: int) -> type[ctypes.Structure]:
+    """The committed fields of ``PREFIX_state`` (the generated header's layout)."""
+
+    class Committed(ctypes.Structure):
+        _fields_ = [("h", real * hs), ("plan", real * max(1, nv)), ("has_plan", ctypes.c_int),
+                    ("primed", ctypes.c_int), ("k", ctypes.c_long), ("nws", ctypes.c_int),
+                    ("ws", ctypes.c_int * nza), ("path", ctypes.c_int),
+                    ("status", ctypes.c_int), ("iterations", ctypes.c_int)]
+
+    return Committed
+
+
+class CompiledMPC:
+    """A generated controller loaded from its shared library (made by :func:`compile`).
+
+    ``step(y, w, u_applied=None)``, ``hold(y=None)`` and ``reset(y=None, u=None)`` as
+    :class:`~ofmpc.MPC`'s (a constant reference only); after a step, ``path``,
+    ``status`` and ``iterations`` say what the C step did.
+
+    Attributes
+    ----------
+    directory
+        Where the generated files and the library are.
+    real
+        ``"double"`` or ``"float"``.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, prefix: str, real: str, sizes: tuple[int, ...],
+                 directory: Path) -> None:
+        ny, nu, hs, nv, nza, self._o = sizes
+        self._lib, self.real, self.ny, self.nu = lib, real, ny, nu
+        self.directory = directory
+        self._ct = ctypes.c_double if real == "double" else ctypes.c_float
+        self._dtype = np.float64 if real == "double" else np.float32
+        ptr = ctypes.POINTER(self._ct)
+        self._init = getattr(lib, f"{prefix}_init")
+        self._step = getattr(lib, f"{prefix}_step_applied")
+        self._hold = getattr(lib, f"{prefix}_hold")
+        size = getattr(lib, f"{prefix}_state_size")
+        size.restype = ctypes.c_ulong
+        self._init.argtypes = [ctypes.c_void_p, ptr, ptr]
+        self._step.argtypes = [ctypes.c_void_p, ptr, ptr, ptr, ptr]
+        self._hold.argtypes = [ctypes.c_void_p, ptr, ptr]
+        for fn in (self._init, self._step, self._hold):
+            fn.restype = ctypes.c_int
+        self._state = ctypes.create_string_buffer(int(size()))
+        self._y, self._w = (self._ct * ny)(), (self._ct * ny)()
+        self._ua, self._u = (self._ct * nu)(), (self._ct * nu)()
+        self._core = _committed(self._ct, hs, nv, nza).from_buffer(self._state)
+        self.status: Status | None = None
+        self.path = ""
+        self.iterations = 0
+        self.reset()
+
+    # -- state ----------------------------------------------------------------------------
+    def reset(self, y: Any = None, u: Any = None) -> None:
+        """Start at rest as :meth:`MPC.reset <ofmpc.MPC.reset>`."""
+        yv = None if y is None else self._fill(self._y, y, self.ny, "y", ConfigurationError)
+        uv = None if u is None else self._fill(self._ua, u, self.nu, "u", ConfigurationError)
+        if self._init(self._state, yv, uv) == REJECTED:
+            raise ConfigurationError(f"y, u: expected finite values, found {y!r}, {u!r}")
+        self.status, self.path, self.iterations = None, "", 0
+
+    def state_bytes(self) -> bytes:
+        """The committed state (history, plan, working set, counters) as bytes."""
+        return self._state.raw[: ctypes.sizeof(self._core)]
+
+    # -- steps ----------------------------------------------------------------------------
+    def step(self, y: Any, w: Any, *, u_applied: Any = None) -> np.ndarray:
+        """One step of the generated controller: ``u_k`` (as ``MPC.step``).
+
+        Raises
+        ------
+        MeasurementError
+            The C step rejected ``y``, ``w`` or ``u_applied`` (non-finite, beyond the data
+            range or the plausibility window), or they have the wrong shape; the state is
+            unchanged.
+        ConfigurationError
+            ``w`` is a preview (the generated step takes a constant reference).
+        """
+        self._fill(self._y, y, self.ny, "y")
+        self._reference(w)
+        ua = None if u_applied is None else self._fill(self._ua, u_applied, self.nu,
+                                                       "u_applied")
+        code = self._step(self._state, self._y, self._w, ua, self._u)
+        if code == REJECTED:
+            raise MeasurementError(
+                f"y, w, u_applied: rejected by the generated step (non-finite, beyond the "
+                f"data range or the plausibility window): y={reprlib.repr(y)}, "
+                f"w={reprlib.repr(w)}; the state is unchanged")
+        return self._record(code)
+
+    def hold(self, y: Any = None) -> np.ndarray:
+        """Re-apply the last input (``du = 0``), as :meth:`MPC.hold <ofmpc.MPC.hold>`."""
+        yv = None if y is None else self._fill(self._y, y, self.ny, "y")
+        if self._hold(self._state, yv, self._u) == REJECTED:
+            raise MeasurementError(f"y: expected finite values, found {reprlib.repr(y)}")
+        return self._record(0)
+
+    @property
+    def k(self) -> int:
+        """The step counter."""
+        return int(self._core.k)
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """The last applied input ``u_{k-1}``."""
+        return np.array(self._core.h[self._o : self._o + self.nu], dtype=float)
+
+    def _record(self, code: int) -> np.ndarray:
+        core = self._core
+        self.path, self.status = PATHS[core.path], STATUSES[code]
+        self.iterations = int(core.iterations)
+        return np.array(np.ctypeslib.as_array(self._u), dtype=float)
+
+    # -- conversion -------------------------------------------------------------------------
+    def _fill(self, buf: Any, value: Any, size: int, name: str,
+              error: type[Exception] = MeasurementError) -> Any:
+        try:
+            arr = as_float_array(value, name)
+        except ValueError as exc:
+            raise error(str(exc)) from exc
+        if arr.ndim == 0 and size == 1:
+            arr = arr.reshape(1)
+        if arr.shape != (size,):
+            raise error(f"{name}: expected shape ({size},), found {arr.shape}")
+        np.ctypeslib.as_array(buf)[:] = arr.astype(self._dtype)
+        return buf
+
+    def _reference(self, w: Any) -> None:
+        try:
+            arr = as_float_array(w, "w")
+        except ValueError as exc:
+            raise MeasurementError(str(exc)) from exc
+        if arr.ndim == 0:
+            arr = np.full(self.ny, float(arr))
+        if arr.ndim == 2 or (arr.ndim == 1 and self.ny == 1 and arr.size > 1):
+            raise ConfigurationError(
+                f"w: the generated step takes a constant reference of shape ({self.ny},); "
+                f"a preview {arr.shape} is not generated")
+        if arr.shape != (self.ny,):
+            raise MeasurementError(f"w: expected a scalar or shape ({self.ny},), found "
+                                   f"{arr.shape}")
+        np.ctypeslib.as_array(self._w)[:] = arr.astype(self._dtype)
+
+
+def load_state(stepper: CompiledMPC, state: dict[str, Any]) -> None:
+    """Give ``stepper`` the run-time state of :meth:`MPC.state <ofmpc.MPC.state>`.
+
+    The history, the plan and ``primed`` (the QP's working set is kept: it changes
+    the iterations only).  For lockstep tests that start each step from the same state.
+    """
+    core = stepper._core
+    hist = np.asarray(state["history"], dtype=float)
+    if hist.shape != (len(core.h),):
+        raise ConfigurationError(f"state['history']: expected shape ({len(core.h)},), "
+                                 f"found {hist.shape}")
+    core.h[:] = hist.tolist()
+    plan = state["plan"]
+    core.has_plan = int(plan is not None)
+    if plan is not None:
+        core.plan[: len(plan)] = np.asarray(plan, dtype=float).tolist()
+    core.primed = int(bool(state["primed"]))
+    core.k = int(state["k"])

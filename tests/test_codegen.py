@@ -1,0 +1,241 @@
+"""Generated C99 step (ofmpc.codegen): lockstep with the Python controller over closed loops."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from ofmpc import MPC, Limits
+from ofmpc.bench.scenarios import PAPER_LIMITS, SCENARIOS, paper
+from ofmpc.codegen import CompilerNotFound, compile, find_compiler
+from ofmpc.codegen._lockstep import lockstep
+from ofmpc.exceptions import ConfigurationError, MeasurementError
+
+try:
+    find_compiler()
+    NO_CC = ""
+except CompilerNotFound as exc:  # pragma: no cover - the machine has gcc
+    NO_CC = str(exc)
+
+needs_cc = pytest.mark.skipif(bool(NO_CC), reason=NO_CC or "a C compiler is needed")
+
+SOFT = Limits(du_min=-0.5, du_max=0.5, u_min=-1.0, u_max=2.5, y_min=-0.6, y_max=1.6)
+
+
+def soft_scenario():
+    """The paper example with soft output limits the reference runs into."""
+    from dataclasses import replace
+
+    return replace(paper(True), name="paper-soft", limits=SOFT)
+
+
+CASES = {**{k: SCENARIOS[k] for k in ("paper", "paper-limits", "mimo4", "overactuated",
+                                      "delay")}, "paper-soft": soft_scenario}
+STEPS = {"mimo4": 240, "delay": 300}
+
+
+@functools.cache
+def built(name: str, real: str = "double", **options):
+    sc = CASES[name]()
+    mpc = sc.controller(**options)
+    return sc, mpc, compile(mpc, real=real)
+
+
+def run(name: str, sync: bool = True, real: str = "double", **kw):
+    sc, mpc, c = built(name, real)
+    steps = STEPS.get(name, 400)
+    w, d_in, d_out = sc.signals(steps)
+    return lockstep(mpc, c, sc.plant, w, steps, d_in=d_in, d_out=d_out, sync=sync, **kw)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", list(CASES))
+def test_lockstep_each_step_from_the_same_state(name):
+    """Given Python's state at every step, the C step gives the same move, path, status."""
+    out = run(name)
+    assert out.worst <= 1e-10, f"{name}: first moves differ by {out.worst:.3g}"
+    assert not out.disagreements, [(k, out.paths[k], out.statuses[k])
+                                   for k in out.disagreements[:5]]
+    kinds = {p for p, _ in out.paths}
+    if name != "paper":
+        assert "qp" in kinds, f"{name}: no QP step exercised ({kinds})"
+
+
+@needs_cc
+@pytest.mark.parametrize("name", list(CASES))
+def test_lockstep_free_running(name):
+    """Each controller on its own history: the same paths; rounding only drifts slowly.
+
+    The drift is the controllers' integrators (``u_k = u_{k-1} + du_k``) summing their
+    own rounding; measured at most 1.1e-8 (delay, 300 steps), 1e-11 elsewhere.
+    """
+    out = run(name, sync=False)
+    assert not out.disagreements, [(k, out.paths[k]) for k in out.disagreements[:5]]
+    assert out.worst <= (1e-7 if name == "delay" else 1e-9), out.worst
+
+
+@needs_cc
+def test_float_deviation_is_small():
+    """``real="float"``: the moves of the paper's constrained loop within 1e-4 of Python's."""
+    out = run("paper-limits", sync=True, real="float")
+    assert 0 < out.worst <= 1e-4, out.worst
+    moves = np.abs(out.u).max()
+    assert out.worst / moves < 1e-4
+
+
+@needs_cc
+def test_planted_fault_iteration_cap_gives_the_fallback():
+    """With one QP iteration allowed, steps that need more fall back: previous plan shifted."""
+    sc = SCENARIOS["mimo4"]()
+    mpc = sc.controller()
+    c = compile(mpc, max_iter=1)
+    from ofmpc.codegen._stepper import load_state
+    from ofmpc.plants import as_plant
+
+    plant = as_plant(sc.plant, sc.model.dt)
+    w, d_in, _ = sc.signals(120)
+    plant.reset(np.zeros(4))
+    mpc.reset(u=np.zeros(4))
+    lim = mpc.problem.limits
+    fallbacks = 0
+    for k in range(120):
+        y = plant.output()
+        state = mpc.state()
+        load_state(c, state)
+        uc = c.step(y, w[k])
+        u_prev = state["history"][mpc.predictor.input_slice]
+        u = mpc.step(y, w[k])
+        if c.path == "fallback":
+            fallbacks += 1
+            assert c.status.value == "iteration_limit"
+            plan = state["plan"]
+            shifted = np.zeros(4) if plan is None else plan[4:8]
+            lo = np.maximum(lim.du_min, lim.u_min - u_prev)
+            hi = np.minimum(lim.du_max, lim.u_max - u_prev)
+            np.testing.assert_allclose(uc, u_prev + np.clip(shifted, lo, hi), atol=1e-12)
+        else:
+            np.testing.assert_allclose(uc, u, atol=1e-10)
+        plant.advance(u + d_in[k])
+    assert fallbacks >= 5
+
+
+@needs_cc
+def test_rejected_input_leaves_the_state():
+    """NaN/inf/huge y or w and an implausible u_applied: MeasurementError, state unchanged."""
+    sc, mpc, c = built("paper-limits")
+    c.reset()
+    for k in range(5):
+        c.step(0.1 * k, 1.0)
+    before = c.state_bytes()
+    bad = [dict(y=np.nan), dict(y=np.inf), dict(w=-np.inf), dict(w=np.nan), dict(y=2e9),
+           dict(u_applied=np.nan), dict(u_applied=1e6)]
+    for case in bad:
+        call = {"y": 0.5, "w": 1.0, "u_applied": None, **case}
+        with pytest.raises(MeasurementError, match="state is unchanged"):
+            c.step(call["y"], call["w"], u_applied=call["u_applied"])
+        assert c.state_bytes() == before, case
+    twin = compile(mpc)
+    twin.reset()
+    for k in range(5):
+        twin.step(0.1 * k, 1.0)
+    assert c.step(0.5, 1.0) == pytest.approx(twin.step(0.5, 1.0), abs=0)
+    with pytest.raises(ConfigurationError, match="preview"):
+        c.step(0.5, np.ones((3, 1)))
+
+
+@needs_cc
+def test_hold_and_u_applied_in_lockstep():
+    """hold() between steps, and an actuator that saturates below the limits (u_applied)."""
+    sc, mpc, c = built("paper-limits")
+    out = run("paper-limits", u_applied=lambda u: np.clip(u, -0.8, 2.0))
+    assert out.worst <= 1e-10 and not out.disagreements
+    mpc.reset()
+    c.reset()
+    for k in range(60):
+        y = np.sin(0.1 * k)
+        if k % 7 == 3:
+            np.testing.assert_allclose(mpc.hold(y if k % 2 else None),
+                                       c.hold(y if k % 2 else None), atol=1e-10)
+            assert c.path == "hold"
+            continue
+        np.testing.assert_allclose(mpc.step(y, 1.5), c.step(y, 1.5), atol=1e-10)
+        assert mpc.last.path == c.path
+
+
+@needs_cc
+@pytest.mark.parametrize("u0", [5.0, -4.0])
+def test_recovery_from_beyond_the_range(u0):
+    """Started beyond u_max (or below u_min): both recover at the rate limit."""
+    out = run("paper-limits", u0=u0)
+    assert out.paths[0] == ("recovery", "recovery")
+    assert out.worst <= 1e-10 and not out.disagreements
+
+
+@needs_cc
+def test_partial_recovery_overactuated():
+    """One input beyond its range, the others optimised around it: path recovery, optimal."""
+    out = run("overactuated", u0=[1.5, 0.0, 0.0])
+    assert out.paths[0] == ("recovery", "recovery")
+    assert out.statuses[0] == ("optimal", "optimal")
+    assert out.worst <= 1e-10 and not out.disagreements
+
+
+@needs_cc
+@pytest.mark.parametrize("options", [{"explicit_gain": True}, {"fast_path": False},
+                                     {"warm_start": False}, {"No": 2}])
+def test_options_in_lockstep(options):
+    sc = paper(True)
+    mpc = sc.controller(**options) if "No" not in options else MPC(
+        sc.model, N=10, No=2, Qu=0.1, limits=PAPER_LIMITS)
+    c = compile(mpc)
+    w, d_in, _ = sc.signals(250)
+    out = lockstep(mpc, c, sc.plant, w, 250, d_in=d_in)
+    assert out.worst <= 1e-10 and not out.disagreements
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"form": "positional"}, "positional"),
+    ({"T": [1.0, -0.8]}, "noise filter"),
+    ({"limits": Limits(y_max=1.0, y_hard=True)}, "hard output limits"),
+    ({"limits": PAPER_LIMITS, "time_limit": 0.01}, "time_limit"),
+])
+def test_unsupported_configurations_refused(kwargs, match):
+    from ofmpc.codegen import export_c
+
+    mpc = MPC(paper().model, N=10, **kwargs)
+    with pytest.raises(ConfigurationError, match=match):
+        export_c(mpc, "/nonexistent-never-written")
+
+
+def test_state_space_model_refused(tmp_path):
+    import control
+
+    from ofmpc.codegen import export_c
+    from ofmpc.statespace import StateSpaceModel
+
+    sys = control.ss(control.tf([1.0], [1.0, 1.0]))
+    model = StateSpaceModel.from_control(control.c2d(sys, 0.1))
+    mpc = MPC(model, N=10)
+    with pytest.raises(ConfigurationError, match="state-space|ARX"):
+        export_c(mpc, tmp_path)
+
+
+def test_no_compiler_names_what_to_install(monkeypatch):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    with pytest.raises(CompilerNotFound, match="install gcc"):
+        compile(MPC(paper().model, N=5))
+
+
+def test_bad_arguments(tmp_path):
+    from ofmpc.codegen import export_c
+
+    mpc = MPC(paper().model, N=5)
+    with pytest.raises(ConfigurationError, match="prefix"):
+        export_c(mpc, tmp_path, prefix="9bad")
+    with pytest.raises(ConfigurationError, match="real"):
+        export_c(mpc, tmp_path, real="long double")
+    with pytest.raises(ConfigurationError, match="max_iter"):
+        export_c(mpc, tmp_path, max_iter=0)
