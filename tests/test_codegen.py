@@ -66,14 +66,14 @@ def test_lockstep_each_step_from_the_same_state(name):
 @needs_cc
 @pytest.mark.parametrize("name", list(CASES))
 def test_lockstep_free_running(name):
-    """Each controller on its own history: the same paths; rounding only drifts slowly.
+    """Two closed loops, each controller with its own plant: the same paths and moves.
 
-    The drift is the controllers' integrators (``u_k = u_{k-1} + du_k``) summing their
-    own rounding; measured at most 1.1e-8 (delay, 300 steps), 1e-11 elsewhere.
+    The rounding differences then evolve through the stable closed loop; over 2000 steps
+    measured at most 2.5e-10 (paper-soft), 7e-11 (paper-limits), 3e-12 elsewhere.
     """
     out = run(name, sync=False)
     assert not out.disagreements, [(k, out.paths[k]) for k in out.disagreements[:5]]
-    assert out.worst <= (1e-7 if name == "delay" else 1e-9), out.worst
+    assert out.worst <= 1e-9, out.worst
 
 
 @needs_cc

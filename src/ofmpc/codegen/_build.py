@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +104,15 @@ def build_shared(sources: list[Path], target: Path, cc: str | None = None,
     return target
 
 
+def library_path(directory: Path, prefix: str) -> Path:
+    """A new file name for a shared library in ``directory``.
+
+    The loader keeps a library loaded under its path: a rebuilt one must get a new name
+    to be loaded at all.
+    """
+    return directory / f"lib{prefix}-{uuid.uuid4().hex[:12]}.so"
+
+
 def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: A001
             prefix: str = "ofmpc", real: str = "double", *, max_iter: int | None = None,
             cc: str | None = None) -> Any:
@@ -129,6 +139,6 @@ def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: 
     (out / f"{prefix}.h").write_text(header)
     c_path = out / f"{prefix}.c"
     c_path.write_text(source)
-    lib = build_shared([c_path], out / f"lib{prefix}.so", cc)
+    lib = build_shared([c_path], library_path(out, prefix), cc)
     sizes = (data.ny, data.nu, data.hs, data.nv, max(1, data.nz), data.o)
     return CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out)

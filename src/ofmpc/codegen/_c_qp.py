@@ -8,9 +8,11 @@ stable dual method for solving strictly convex quadratic programs", Math. Progra
 factored at export, ``J0 = L^{-T}`` a constant) and the upper-triangular ``R`` of the
 active normals, both updated by Givens reflections when a constraint enters or leaves.
 
-Warm start: the previous step's working set is rebuilt (independent normals only), the
-equality-constrained optimum on it computed, and constraints with negative multipliers
-dropped; the dual method continues from that pair.  Every change of the active set counts
+Warm start: the previous step's working set, with its factors ``J`` and ``R`` as that
+solve left them (they depend on ``H`` and the active normals only, not on the step's
+vectors; rebuilt from ``J0`` when the last solve failed), the equality-constrained
+optimum on it computed, and constraints with negative multipliers dropped; the dual
+method continues from that pair.  Every change of the active set counts
 as one iteration, capped by ``MAXIT``; the plan is then verified (primal feasibility,
 multiplier signs, stationarity, to ``KKT_TOL``) as ``ofmpc.refine`` verifies a solver's.
 """
@@ -63,25 +65,24 @@ static void qp_vectors(@P@_state *s, const real *up, const real *lo, const real 
 
 static inline real slack(const real *x, int i, real b)
 {
-    int k = CI_BOX[i];
-    return (k >= 0 ? (real)CI_SIGN[i] * x[k] : dot(CI_N + i * NZ, x, NZ)) - b;
+    real acc = 0;
+    for (int p = CI_PTR[i]; p < CI_PTR[i + 1]; p++) acc += CI_VAL[p] * x[CI_IDX[p]];
+    return acc - b;
 }
 
-/* dd = J' n_ip; returns |dd[iq:]|^2 in *tail and |dd|^2 in *all */
+/* dd = J' n_ip (n_ip sparse); returns |dd[iq:]|^2 in *tail and |dd|^2 in *all */
 static void jtn(@P@_state *s, int ip, int iq, real *tail, real *all)
 {
     real t = 0, a = 0;
-    int k = CI_BOX[ip];
+    for (int j = 0; j < NZ; j++) s->dd[j] = 0;
+    for (int p = CI_PTR[ip]; p < CI_PTR[ip + 1]; p++) {
+        const real *row = &JA(CI_IDX[p], 0);
+        real val = CI_VAL[p];
+        for (int j = 0; j < NZ; j++) s->dd[j] += val * row[j];
+    }
     for (int j = 0; j < NZ; j++) {
-        real acc = 0;
-        if (k >= 0) {
-            acc = (real)CI_SIGN[ip] * JA(k, j);
-        } else {
-            for (int i = 0; i < NZ; i++) acc += JA(i, j) * CI_N[ip * NZ + i];
-        }
-        s->dd[j] = acc;
-        a += acc * acc;
-        if (j >= iq) t += acc * acc;
+        a += s->dd[j] * s->dd[j];
+        if (j >= iq) t += s->dd[j] * s->dd[j];
     }
     *tail = t;
     *all = a;
@@ -145,28 +146,19 @@ static int delete_constraint(@P@_state *s, int l, int iq)
     return iq;
 }
 
-/* the working set ws rebuilt, negative multipliers dropped; x = J1 t - J2 J2' g */
-static int warm_start(@P@_state *s, int nws)
+/* the equality-constrained optimum on the active set, negative multipliers dropped:
+   R' t = b_A, R u = t + J1' g, x = J1 t - J2 J2' g */
+static int settle(@P@_state *s, int iq)
 {
     real *t = s->r, *u = s->u, *e = s->zd;
-    int iq = 0;
-    for (int w = 0; w < nws; w++) {
-        real tail, all;
-        int ip = s->ws[w];
-        jtn(s, ip, iq, &tail, &all);
-        if (!(tail > (real)DEP_TOL * all)) continue;
-        iq = add_constraint(s, iq);
-        s->A[iq - 1] = ip;
-        s->act[ip] = 1;
-    }
     for (int pass = 0; pass <= NZ; pass++) {
         int worst = -1;
-        for (int i = 0; i < iq; i++) {  /* R' t = b_A */
+        for (int i = 0; i < iq; i++) {
             real acc = s->b[s->A[i]];
             for (int k = 0; k < i; k++) acc -= RA(k, i) * t[k];
             t[i] = acc / RA(i, i);
         }
-        for (int i = iq - 1; i >= 0; i--) {  /* R u = t + J1' g */
+        for (int i = iq - 1; i >= 0; i--) {
             real acc = t[i];
             for (int k = 0; k < NZ; k++) acc += JA(k, i) * s->g[k];
             for (int j = i + 1; j < iq; j++) acc -= RA(i, j) * u[j];
@@ -189,6 +181,31 @@ static int warm_start(@P@_state *s, int nws)
     return iq;
 }
 
+/* the start of the dual method: the last working set, its factors kept from the last
+   solve when they are its own (else rebuilt from J0, independent normals only) */
+static int warm_start(@P@_state *s, int nws)
+{
+    int iq = 0;
+    if (nws > 0 && s->factored) {
+        for (int k = 0; k < nws; k++) {
+            s->A[k] = s->ws[k];
+            s->act[s->ws[k]] = 1;
+        }
+        return settle(s, nws);
+    }
+    memcpy(s->J, J0, sizeof s->J);
+    for (int w = 0; w < nws; w++) {
+        real tail, all;
+        int ip = s->ws[w];
+        jtn(s, ip, iq, &tail, &all);
+        if (!(tail > (real)DEP_TOL * all)) continue;
+        iq = add_constraint(s, iq);
+        s->A[iq - 1] = ip;
+        s->act[ip] = 1;
+    }
+    return settle(s, iq);
+}
+
 /* the library's check of a plan (ofmpc.refine): feasible, signs, stationary */
 static int verify(@P@_state *s, int iq)
 {
@@ -199,12 +216,17 @@ static int verify(@P@_state *s, int iq)
         if (!(slack(x, i, s->b[i]) >= -(real)KKT_TOL * bscale(s->b[i]))) return @PU@_INACCURATE;
     for (int k = 0; k < iq; k++)
         if (!(s->u[k] >= -(real)KKT_TOL * gscale)) return @PU@_INACCURATE;
+    real *ri = s->dd;
     for (int i = 0; i < NZ; i++) {
-        real hzi = dot(HQ + i * NZ, x, NZ), ri = hzi + g[i];
-        for (int k = 0; k < iq; k++) ri -= s->u[k] * CI_N[s->A[k] * NZ + i];
+        real hzi = dot(HQ + i * NZ, x, NZ);
+        ri[i] = hzi + g[i];
         hz = rmax(hz, RABS(hzi));
-        res = RABS(ri) > res || ri != ri ? RABS(ri) : res;
     }
+    for (int k = 0; k < iq; k++) {
+        int c = s->A[k];
+        for (int p = CI_PTR[c]; p < CI_PTR[c + 1]; p++) ri[CI_IDX[p]] -= s->u[k] * CI_VAL[p];
+    }
+    for (int i = 0; i < NZ; i++) res = RABS(ri[i]) > res || ri[i] != ri[i] ? RABS(ri[i]) : res;
     return res <= (real)KKT_TOL * rmax(gscale, hz) ? @PU@_OPTIMAL : @PU@_INACCURATE;
 }
 
@@ -253,7 +275,6 @@ static int dual_step(@P@_state *s, int ip, int *iq)
 static int qp_solve(@P@_state *s)
 {
     int iq, it = 0, status = @PU@_ITERATION_LIMIT;
-    memcpy(s->J, J0, sizeof s->J);
     memset(s->act, 0, sizeof s->act);
     iq = warm_start(s, WARM_START ? s->nws : 0);
     for (int pass = 0; pass <= MAXIT; pass++) {
@@ -272,7 +293,11 @@ static int qp_solve(@P@_state *s)
         while (!entered && it < MAXIT) {
             it++;
             entered = dual_step(s, ip, &iq);
-            if (entered < 0) { s->iterations = it; s->nws = 0; return @PU@_INFEASIBLE; }
+            if (entered < 0) {
+                s->iterations = it;
+                s->nws = s->factored = 0;
+                return @PU@_INFEASIBLE;
+            }
         }
         if (!entered) {  /* the cap: the iterate is accepted only if it verifies */
             status = verify(s, iq) == @PU@_OPTIMAL ? @PU@_OPTIMAL : @PU@_ITERATION_LIMIT;
@@ -281,6 +306,7 @@ static int qp_solve(@P@_state *s)
     }
     s->iterations = it;
     s->nws = status == @PU@_OPTIMAL ? iq : 0;
+    s->factored = status == @PU@_OPTIMAL;  /* J and R are those of ws */
     for (int k = 0; k < s->nws; k++) s->ws[k] = s->A[k];
     return status;
 }

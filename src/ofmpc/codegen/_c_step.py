@@ -36,13 +36,14 @@ typedef struct {
     @P@_real plan[@PU@_NV];       /* last plan (warm start of the fallback) */
     int has_plan, primed;
     long k;
-    int nws, ws[@PU@_NZA];        /* working set of the last QP (warm start) */
+    int nws, factored;            /* working set of the last QP (warm start), and */
+    int ws[@PU@_NZA];             /* whether J, R below are its factors */
     /* the last step */
     int path, status, iterations;
     /* workspace of one step (not state: overwritten by every step) */
     @P@_real d[@PU@_NY + @PU@_HS], v[@PU@_NZA], g[@PU@_NZA], b[@PU@_MIA];
     @P@_real lrow[@PU@_MIA], urow[@PU@_MIA], sv[@PU@_MIA];
-    @P@_real J[@PU@_NZA * @PU@_NZA], R[@PU@_NZA * @PU@_NZA];
+    @P@_real J[@PU@_NZA * @PU@_NZA], R[@PU@_NZA * @PU@_NZA];  /* factors of ws */
     @P@_real u[@PU@_NZA + 1], dd[@PU@_NZA], zd[@PU@_NZA], r[@PU@_NZA + 1];
     int A[@PU@_NZA + 1];
     unsigned char act[@PU@_MIA];
@@ -167,11 +168,17 @@ static int unconstrained(const real *d, real *v)
 }
 
 #if CONSTRAINED
-/* Problem.meets_limits: W v + E h <= c, row by row */
+/* Problem.meets_limits: W v + E h <= c, row by row ([W E] as sparse rows) */
 static int meets_limits(const real *v, const real *h)
 {
-    for (int r = 0; r < NF; r++)
-        if (!(dot(FW + r * NV, v, NV) + dot(FE + r * HS, h, HS) <= FC[r])) return 0;
+    for (int r = 0; r < NF; r++) {
+        real wv = 0, eh = 0;
+        for (int p = FWE_PTR[r]; p < FWE_PTR[r + 1]; p++) {
+            int j = FWE_IDX[p];
+            if (j < NV) wv += FWE_VAL[p] * v[j]; else eh += FWE_VAL[p] * h[j - NV];
+        }
+        if (!(wv + eh <= FC[r])) return 0;
+    }
     return 1;
 }
 

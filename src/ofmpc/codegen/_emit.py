@@ -99,6 +99,18 @@ def _wrap(body: str, width: int = 96) -> list[str]:
     return out
 
 
+def _sparse(N: np.ndarray, name: str = "CI") -> list[str]:
+    """``N`` as compressed rows: ``NAME_PTR``, ``NAME_IDX``, ``NAME_VAL``."""
+    ptr, idx, val = [0], [], []
+    for row in N:
+        nz = np.flatnonzero(row)
+        idx.extend(nz.tolist())
+        val.extend(row[nz].tolist())
+        ptr.append(len(idx))
+    return [_array(f"{name}_PTR", np.array(ptr), "int"),
+            _array(f"{name}_IDX", np.array(idx), "int"), _array(f"{name}_VAL", np.array(val))]
+
+
 def check_prefix(prefix: str) -> str:
     """``prefix`` when it is a valid C identifier of at most 31 characters."""
     if not isinstance(prefix, str) or not _PREFIX.match(prefix):
@@ -154,14 +166,14 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
         arrays += [
             _array("DU_MIN", data.du_min), _array("DU_MAX", data.du_max),
             _array("U_MIN", data.u_min), _array("U_MAX", data.u_max),
-            _array("FW", data.W), _array("FE", data.E), _array("FC", data.c),
+            *_sparse(np.hstack([data.W, data.E]).reshape(data.c.size, -1), "FWE"),
+            _array("FC", data.c),
             _array("KG", data.K_g), _array("CL0", data.l0), _array("CU0", data.u0),
             _array("ROW_O", data.row_O), _array("ROW_CH", data.row_channel, "int"),
             _array("MSOFT", data.M_soft), _array("HQ", data.H),
             _array("J0", qp_factor(data.H)),
-            _array("CI_N", cons.N), _array("CI_ROW", cons.row, "int"),
-            _array("CI_BOX", cons.box, "int"), _array("CI_SIGN", cons.sign.astype(int), "int"),
-            _array("CI_B0", cons.b0),
+            *_sparse(cons.N), _array("CI_ROW", cons.row, "int"),
+            _array("CI_SIGN", cons.sign.astype(int), "int"), _array("CI_B0", cons.b0),
         ]
     subst = {"@SUMMARY@": summary, "@REAL@": ctype, "@FABS@": fabs, "@SQRT@": sqrt,
              "@DEFINES@": "\n".join(f"#define {k} {v}" for k, v in defines.items()),

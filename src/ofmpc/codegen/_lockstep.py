@@ -65,18 +65,23 @@ def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: i
     d_in, d_out
         Input and output disturbances per step (default none).
     sync
-        Give the stepper the Python controller's :meth:`~ofmpc.MPC.state` before each
-        step: every step then starts from the same state, so the comparison is of the
-        step itself.  ``False``: both run free, and the rounding differences accumulate
-        through the controllers' own integrators (``u_k = u_{k-1} + du_k``).
+        ``True``: one loop; the stepper gets the Python controller's measurement and,
+        before each step, its :meth:`~ofmpc.MPC.state`, so every step starts from the
+        same state and the comparison is of the step itself.  ``False``: two closed
+        loops, each controller with its own copy of the plant (the same disturbances),
+        so rounding differences evolve through a stable closed loop (a shared
+        measurement would feed them through the controller alone, which may be unstable
+        on its own).
     u_applied
         ``None`` or a function ``u -> the input the actuator applies``: the loop applies
         it and both controllers are told (``u_applied``) at the next step.
     """
     ny, nu = mpc.ny, mpc.nu
     p = as_plant(plant, mpc.model.dt)
+    q = p if sync else as_plant(plant, mpc.model.dt)
     zeros = np.zeros(nu) if u0 is None else np.broadcast_to(np.asarray(u0, float), (nu,))
     p.reset(np.array(zeros))
+    q.reset(np.array(zeros))
     mpc.reset(u=zeros)
     stepper.reset(u=zeros)
     d_in = np.zeros((steps, nu)) if d_in is None else d_in
@@ -84,19 +89,24 @@ def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: i
     dev, iters = np.empty(steps), np.empty(steps, dtype=int)
     us, ys = np.empty((steps, nu)), np.empty((steps, ny))
     paths, statuses = [], []
-    applied = None
+    applied = applied_c = None
     for k in range(steps):
         y = p.output() + d_out[k]
+        yc = y if sync else q.output() + d_out[k]
         if sync:
             load_state(stepper, mpc.state())
         u = mpc.step(y, w[k], u_applied=applied)
-        uc = stepper.step(y, w[k], u_applied=applied)
+        uc = stepper.step(yc, w[k], u_applied=applied if sync else applied_c)
         info = mpc.last
         dev[k] = float(np.abs(u - uc).max())
         iters[k] = stepper.iterations
         paths.append((info.path, stepper.path))
         statuses.append((info.status.value, stepper.status.value if stepper.status else ""))
-        applied = None if u_applied is None else np.asarray(u_applied(u), dtype=float)
+        if u_applied is not None:
+            applied = np.asarray(u_applied(u), dtype=float)
+            applied_c = np.asarray(u_applied(uc), dtype=float)
         p.advance((u if applied is None else applied) + d_in[k])
+        if not sync:
+            q.advance((uc if applied_c is None else applied_c) + d_in[k])
         us[k], ys[k] = u, y
     return Lockstep(dev, paths, statuses, iters, us, ys)

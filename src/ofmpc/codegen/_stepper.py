@@ -28,7 +28,7 @@ def _committed(real: Any, hs: int, nv: int, nza: int) -> type[ctypes.Structure]:
     class Committed(ctypes.Structure):
         _fields_ = [("h", real * hs), ("plan", real * max(1, nv)), ("has_plan", ctypes.c_int),
                     ("primed", ctypes.c_int), ("k", ctypes.c_long), ("nws", ctypes.c_int),
-                    ("ws", ctypes.c_int * nza), ("path", ctypes.c_int),
+                    ("factored", ctypes.c_int), ("ws", ctypes.c_int * nza), ("path", ctypes.c_int),
                     ("status", ctypes.c_int), ("iterations", ctypes.c_int)]
 
     return Committed
