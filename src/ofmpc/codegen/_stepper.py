@@ -63,7 +63,7 @@ class CompiledMPC:
         size = getattr(lib, f"{prefix}_state_size")
         size.restype = ctypes.c_ulong
         self._init.argtypes = [ctypes.c_void_p, ptr, ptr]
-        self._step.argtypes = [ctypes.c_void_p, ptr, ptr, ptr, ptr]
+        self._step.argtypes = [ctypes.c_void_p] * 5  # addresses: the cheapest call
         self._hold.argtypes = [ctypes.c_void_p, ptr, ptr]
         for fn in (self._init, self._step, self._hold):
             fn.restype = ctypes.c_int
@@ -71,6 +71,10 @@ class CompiledMPC:
         self._y, self._w = (self._ct * ny)(), (self._ct * ny)()
         self._ua, self._u = (self._ct * nu)(), (self._ct * nu)()
         self._core = _committed(self._ct, hs, nv, nza).from_buffer(self._state)
+        self._addr = [ctypes.addressof(b) for b in (self._state, self._y, self._w, self._ua,
+                                                    self._u)]
+        self._y_np, self._w_np, self._u_np = (np.frombuffer(b, dtype=self._dtype)
+                                              for b in (self._y, self._w, self._u))
         self.status: Status | None = None
         self.path = ""
         self.iterations = 0
@@ -102,11 +106,20 @@ class CompiledMPC:
         ConfigurationError
             ``w`` is a preview (the generated step takes a constant reference).
         """
-        self._fill(self._y, y, self.ny, "y")
-        self._reference(w)
-        ua = None if u_applied is None else self._fill(self._ua, u_applied, self.nu,
-                                                       "u_applied")
-        code = self._step(self._state, self._y, self._w, ua, self._u)
+        if type(y) is float and self.ny == 1:  # the common SISO case, fast
+            self._y[0] = y
+        else:
+            self._fill(self._y, y, self.ny, "y")
+        if type(w) is float or type(w) is int:
+            self._w_np[:] = w
+        else:
+            self._reference(w)
+        a_state, a_y, a_w, a_ua, a_u = self._addr
+        if u_applied is not None:
+            self._fill(self._ua, u_applied, self.nu, "u_applied")
+        else:
+            a_ua = None
+        code = self._step(a_state, a_y, a_w, a_ua, a_u)
         if code == REJECTED:
             raise MeasurementError(
                 f"y, w, u_applied: rejected by the generated step (non-finite, beyond the "
@@ -134,8 +147,8 @@ class CompiledMPC:
     def _record(self, code: int) -> np.ndarray:
         core = self._core
         self.path, self.status = PATHS[core.path], STATUSES[code]
-        self.iterations = int(core.iterations)
-        return np.array(np.ctypeslib.as_array(self._u), dtype=float)
+        self.iterations = core.iterations
+        return self._u_np.astype(float)
 
     # -- conversion -------------------------------------------------------------------------
     def _fill(self, buf: Any, value: Any, size: int, name: str,
