@@ -164,6 +164,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     prog.add_argument("--no-progress", action="store_false", dest="progress")
     _add_view(p)
     p.add_argument("--list", action="store_true", help="list scenarios and backends, then exit")
+    p.add_argument("--codegen", action="store_true",
+                   help="time the generated C controller instead (ofmpc.bench.codegen_rows; "
+                        "default scenarios paper, paper-limits)")
     p.set_defaults(func=main)
     sub = p.add_subparsers(dest="bench_command", metavar="{report,qp}")
     rep = sub.add_parser("report", help="re-render a saved JSON record")
@@ -293,6 +296,16 @@ def main(args: argparse.Namespace) -> int:
     try:
         if args.list:
             return _list()
+        if getattr(args, "codegen", False):
+            from ..codegen import CompilerNotFound
+            from .codegen_rows import codegen_rows, table
+
+            try:
+                print(table(codegen_rows(args.scenario, args.steps)))
+            except CompilerNotFound as exc:
+                print(f"ofmpc bench --codegen: {exc}", file=sys.stderr)
+                return 2
+            return 0
         suite = SUITES[args.suite]
         if args.problem is not None:
             from .problem import load_problem
