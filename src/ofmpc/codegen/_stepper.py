@@ -73,8 +73,7 @@ class CompiledMPC:
         self._core = _committed(self._ct, hs, nv, nza).from_buffer(self._state)
         self._addr = [ctypes.addressof(b) for b in (self._state, self._y, self._w, self._ua,
                                                     self._u)]
-        self._y_np, self._w_np, self._u_np = (np.frombuffer(b, dtype=self._dtype)
-                                              for b in (self._y, self._w, self._u))
+        self._w_np, self._u_np = (np.ctypeslib.as_array(b) for b in (self._w, self._u))
         self.status: Status | None = None
         self.path = ""
         self.iterations = 0
@@ -115,11 +114,12 @@ class CompiledMPC:
         else:
             self._reference(w)
         a_state, a_y, a_w, a_ua, a_u = self._addr
+        ua: int | None = a_ua
         if u_applied is not None:
             self._fill(self._ua, u_applied, self.nu, "u_applied")
         else:
-            a_ua = None
-        code = self._step(a_state, a_y, a_w, a_ua, a_u)
+            ua = None
+        code = self._step(a_state, a_y, a_w, ua, a_u)
         if code == REJECTED:
             raise MeasurementError(
                 f"y, w, u_applied: rejected by the generated step (non-finite, beyond the "
