@@ -239,3 +239,17 @@ def test_bad_arguments(tmp_path):
         export_c(mpc, tmp_path, real="long double")
     with pytest.raises(ConfigurationError, match="max_iter"):
         export_c(mpc, tmp_path, max_iter=0)
+
+
+@needs_cc
+def test_smallest_qp_compiles_and_agrees():
+    """nz = 1 (a static gain, N = 2, Nu = 1): GCC's bounds analysis once refused it."""
+    from ofmpc import ARXModel
+
+    model = ARXModel(A=[[[0.0]]], B=[[[1.0]]])
+    mpc = MPC(model, N=2, Nu=1, Qu=1.0, limits=Limits(du_min=-0.3, du_max=0.3))
+    c = compile(mpc)
+    w = np.repeat([[0.0], [1.0], [-1.0], [0.5]], 10, axis=0)
+    out = lockstep(mpc, c, model, w, 40)
+    assert out.worst <= 1e-12 and not out.disagreements
+    assert {p for p, _ in out.paths} == {"fast", "qp"}

@@ -92,7 +92,7 @@ static void jtn(@P@_state *s, int ip, int iq, real *tail, real *all)
 static int add_constraint(@P@_state *s, int iq)
 {
     real *d = s->dd;
-    for (int j = NZ - 1; j >= iq + 1; j--) {
+    for (int j = NZ - 1; j > iq && j > 0; j--) {
         real cc = d[j - 1], ss = d[j], h = hyp(cc, ss);
         if (h == 0) continue;
         d[j] = 0;
@@ -151,6 +151,7 @@ static int delete_constraint(@P@_state *s, int l, int iq)
 static int settle(@P@_state *s, int iq)
 {
     real *t = s->r, *u = s->u, *e = s->zd;
+    if (iq > NZ) iq = NZ;  /* never: a bound the compiler can see */
     for (int pass = 0; pass <= NZ; pass++) {
         int worst = -1;
         for (int i = 0; i < iq; i++) {
@@ -193,7 +194,7 @@ static int warm_start(@P@_state *s, int nws)
         }
         return settle(s, nws);
     }
-    memcpy(s->J, J0, sizeof s->J);
+    memcpy(s->J, J0, sizeof J0);
     for (int w = 0; w < nws; w++) {
         real tail, all;
         int ip = s->ws[w];

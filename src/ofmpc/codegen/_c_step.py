@@ -43,7 +43,8 @@ typedef struct {
     /* workspace of one step (not state: overwritten by every step) */
     @P@_real d[@PU@_NY + @PU@_HS], v[@PU@_NZA], g[@PU@_NZA], b[@PU@_MIA];
     @P@_real lrow[@PU@_MIA], urow[@PU@_MIA], sv[@PU@_MIA];
-    @P@_real J[@PU@_NZA * @PU@_NZA], R[@PU@_NZA * @PU@_NZA];  /* factors of ws */
+    /* the factors of ws (one spare row and column: no index the compiler doubts) */
+    @P@_real J[(@PU@_NZA + 1) * (@PU@_NZA + 1)], R[(@PU@_NZA + 1) * (@PU@_NZA + 1)];
     @P@_real u[@PU@_NZA + 1], dd[@PU@_NZA], zd[@PU@_NZA], r[@PU@_NZA + 1];
     int A[@PU@_NZA + 1];
     unsigned char act[@PU@_MIA];

@@ -1,0 +1,119 @@
+"""Properties of generated C controllers on the harness's drawn closed loops.
+
+The invariants of :mod:`ofmpc.testing` checked on the generated step: it agrees with the
+Python controller (an independent implementation) step for step, the hard limits hold on
+its own closed loop, it is offset-free, and a rejected step leaves its state.  Each
+example compiles a controller (~0.3 s), so the counts are small.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from ofmpc.codegen import CompilerNotFound, compile, find_compiler
+from ofmpc.codegen._lockstep import lockstep
+from ofmpc.exceptions import MeasurementError
+from ofmpc.testing import steady_state_allowed
+from ofmpc.testing import strategies as sts
+from ofmpc.testing._closed_loop import _settling_steps
+
+from .conftest import examples
+
+try:
+    find_compiler()
+    NO_CC = ""
+except CompilerNotFound as exc:  # pragma: no cover - the machine has gcc
+    NO_CC = str(exc)
+
+pytestmark = pytest.mark.skipif(bool(NO_CC), reason=NO_CC or "a C compiler is needed")
+
+
+def _signals(s, steps):
+    def rows(x, size):
+        if x is None:
+            return np.zeros((steps, size))
+        a = np.asarray(x, dtype=float).reshape(-1, size)
+        return np.vstack([a, np.repeat(a[-1:], max(0, steps - a.shape[0]), axis=0)])[:steps]
+
+    return (rows(s.reference, s.model.ny), rows(s.input_disturbance, s.model.nu),
+            rows(s.output_disturbance, s.model.ny))
+
+
+@examples(6)
+@given(sts.scenarios(steps=80, max_order=2, limits=("du", "u", "y")))
+def test_generated_step_equals_python(s):
+    """From the same state, the same move (1e-9), path and status at every step."""
+    mpc = s.mpc()
+    c = compile(mpc)
+    w, d_in, d_out = _signals(s, s.steps)
+    out = lockstep(mpc, c, s.plant, w, s.steps, d_in=d_in, d_out=d_out)
+    scale = max(1.0, float(np.abs(out.u).max()))
+    assert out.worst <= 1e-9 * scale, out.worst
+    assert not out.disagreements, [(k, out.paths[k], out.statuses[k])
+                                   for k in out.disagreements[:3]]
+
+
+@examples(6)
+@given(sts.scenarios(steps=80, max_order=2, limits=("du", "u")))
+def test_generated_limits_respected(s):
+    """The generated controller's own closed loop: every applied du and u within its limits."""
+    mpc = s.mpc()
+    c = compile(mpc)
+    lim = s.limits.resolve(mpc.nu, mpc.ny)
+    w, d_in, d_out = _signals(s, s.steps)
+    from ofmpc.plants import as_plant
+
+    plant = as_plant(s.plant, mpc.model.dt)
+    plant.reset(np.zeros(mpc.nu))
+    u_prev = np.zeros(mpc.nu)
+    for k in range(s.steps):
+        u = c.step(plant.output() + d_out[k], w[k])
+        du = u - u_prev
+        tol = 1e-9
+        assert np.all(du >= lim.du_min - tol) and np.all(du <= lim.du_max + tol), (k, du)
+        assert np.all(u >= lim.u_min - tol) and np.all(u <= lim.u_max + tol), (k, u)
+        plant.advance(u + d_in[k])
+        u_prev = u
+
+
+@examples(5)
+@given(sts.scenarios(max_order=2, constant_signals=True, limits=("du",)))
+def test_generated_offset_free(s):
+    """Constant reference and disturbances, model mismatch: zero steady-state error."""
+    mpc = s.mpc()
+    w, d_in, d_out = _signals(s, 1)
+    if not steady_state_allowed(mpc, s.plant, w[0], d_in[0], d_out[0]):
+        return
+    steps = _settling_steps(mpc, s.plant) + 20
+    c = compile(mpc)
+    from ofmpc.plants import as_plant
+
+    plant = as_plant(s.plant, mpc.model.dt)
+    plant.reset(np.zeros(mpc.nu))
+    errors = []
+    for _ in range(steps):
+        y = plant.output() + d_out[0]
+        u = c.step(y, w[0])
+        plant.advance(u + d_in[0])
+        errors.append(np.abs(w[0] - y).max())
+    scale = max(1.0, float(np.abs(np.concatenate([w[0], d_in[0], d_out[0]])).max()))
+    assert max(errors[-10:]) <= 1e-6 * scale, max(errors[-10:])
+
+
+@examples(5)
+@given(sts.scenarios(steps=20, max_order=2, limits=("du", "u", "y")), st.integers(0, 15))
+def test_generated_rejected_step_leaves_state(s, k):
+    """Non-finite y or w: MeasurementError, the state byte for byte as it was."""
+    mpc = s.mpc()
+    c = compile(mpc)
+    w, _, _ = _signals(s, k + 1)
+    for j in range(k):
+        c.step(np.full(mpc.ny, 0.1 * j), w[j])
+    before = c.state_bytes()
+    for y, wk in ((np.full(mpc.ny, np.nan), w[k]), (np.zeros(mpc.ny), np.full(mpc.ny, np.inf))):
+        with pytest.raises(MeasurementError):
+            c.step(y, wk)
+        assert c.state_bytes() == before
