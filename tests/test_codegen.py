@@ -253,3 +253,20 @@ def test_smallest_qp_compiles_and_agrees():
     out = lockstep(mpc, c, model, w, 40)
     assert out.worst <= 1e-12 and not out.disagreements
     assert {p for p, _ in out.paths} == {"fast", "qp"}
+
+
+@needs_cc
+def test_lockstep_mpc_catches_a_different_controller():
+    """The invariants' adapter fails loudly when the generated step is not the Python one."""
+    from ofmpc import simulate
+    from ofmpc.codegen import LockstepMPC
+
+    sc = paper(True)
+    other = MPC(sc.model, N=10, Qu=0.2, limits=PAPER_LIMITS)  # another weight
+    twin = LockstepMPC(sc.controller(), compile(other))
+    with pytest.raises(AssertionError, match="generated u"):
+        simulate(twin, sc.model, 30, reference=1.0)
+    same = LockstepMPC(sc.controller(), compile(sc.controller()))
+    traj = simulate(same, sc.model, 60, reference=1.0)
+    assert same.last.u == pytest.approx(traj.u[-1], abs=0)
+    assert set(traj.path) >= {"qp", "fast"}

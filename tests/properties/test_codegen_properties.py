@@ -117,3 +117,41 @@ def test_generated_rejected_step_leaves_state(s, k):
         with pytest.raises(MeasurementError):
             c.step(y, wk)
         assert c.state_bytes() == before
+
+
+# -- the invariants of ofmpc.testing themselves, on the generated controller ----------------
+from ofmpc.codegen import LockstepMPC  # noqa: E402
+from ofmpc.testing import invariants as inv  # noqa: E402
+
+
+@examples(5)
+@given(sts.scenarios(max_order=2, limits=("du", "u", "y")))
+def test_invariant_limits_respected_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)
+
+
+@examples(5)
+@given(sts.scenarios(max_order=2))
+def test_invariant_offset_free_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_offset_free(LockstepMPC(mpc, compile(mpc)), s.plant, **s.signals)
+
+
+@examples(4)
+@given(sts.scenarios(steps=20, max_order=2, limits=("du", "u")), st.integers(0, 15))
+def test_invariant_rejected_step_leaves_state_on_generated(s, k):
+    from ofmpc import simulate
+
+    mpc = s.mpc()
+    twin = LockstepMPC(mpc, compile(mpc))
+    traj = simulate(twin, s.plant, k + 1, reset=True, **s.signals)
+    inv.assert_rejected_step_leaves_state(twin, traj.y[-1], traj.w[-1])
+
+
+@examples(4)
+@given(sts.scenarios(steps=200, max_order=2, limits=("du", "u")), st.integers(0, 2**16))
+def test_invariant_incremental_bookkeeping_on_generated(s, seed):
+    mpc = s.mpc()
+    inv.assert_incremental_bookkeeping(LockstepMPC(mpc, compile(mpc)), s.plant, 200,
+                                       noise=0.01, seed=seed, **s.signals)

@@ -9,7 +9,9 @@ See the README section "Code generation (C99)".
 
 from ._build import CFLAGS, CompilerNotFound, compile, export_c, find_compiler
 from ._extract import StepData, extract, refuse_reason
+from ._lockstep import Lockstep, lockstep
 from ._stepper import CompiledMPC
+from ._twin import LockstepMPC
 
-__all__ = ["CFLAGS", "CompiledMPC", "CompilerNotFound", "StepData", "compile", "export_c",
-           "extract", "find_compiler", "refuse_reason"]
+__all__ = ["CFLAGS", "CompiledMPC", "CompilerNotFound", "Lockstep", "LockstepMPC", "StepData",
+           "compile", "export_c", "extract", "find_compiler", "lockstep", "refuse_reason"]

@@ -40,6 +40,8 @@ typedef struct {
     int ws[@PU@_NZA];             /* whether J, R below are its factors */
     /* the last step */
     int path, status, iterations;
+    @P@_real du[@PU@_NU];          /* its increment du_k (u_k = u_{k-1} + du_k, eq. (32)) */
+    @P@_real z[@PU@_NZA];          /* its plan (first move as applied) and slacks */
     /* workspace of one step (not state: overwritten by every step) */
     @P@_real d[@PU@_NY + @PU@_HS], v[@PU@_NZA], g[@PU@_NZA], b[@PU@_MIA];
     @P@_real lrow[@PU@_MIA], urow[@PU@_MIA], sv[@PU@_MIA];
@@ -290,7 +292,11 @@ int @P@_step_applied(@P@_state *s, const real *y, const real *w, const real *u_a
     project(s->v, lo, hi);
     if (path == @PU@_PATH_FAST && NZ == NV)  /* the Python plan is this very vector */
         for (int i = 0; i < NU; i++) s->plan[i] = s->v[i];
-    for (int i = 0; i < NU; i++) u[i] = up[i] + s->v[i];
+    for (int i = 0; i < NU; i++) {
+        u[i] = up[i] + s->v[i];
+        s->du[i] = s->v[i];
+    }
+    for (int i = 0; i < NZ; i++) s->z[i] = s->v[i];
     push_input(hn, u);
     for (int i = 0; i < HS; i++) s->h[i] = hn[i];
     s->primed = 1;
@@ -312,7 +318,11 @@ int @P@_hold(@P@_state *s, const real *y, real *u)
     for (int i = 0; i < NY; i++) yk[i] = y ? y[i] : s->h[i];
     measure(s->h, s->d, yk, s->primed);
     for (int i = 0; i < HS; i++) s->h[i] = s->d[i];
-    for (int i = 0; i < NU; i++) u[i] = s->h[O_U + i];
+    for (int i = 0; i < NU; i++) {
+        u[i] = s->h[O_U + i];
+        s->du[i] = 0;
+    }
+    for (int i = 0; i < NZ; i++) s->z[i] = 0;
     if (s->has_plan) {
         for (int i = 0; i < NV; i++) s->plan[i] = i + NU < NV ? s->plan[i + NU] : 0;
     }

@@ -7,7 +7,9 @@ changes its data layout, this module is the one to update.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -69,6 +71,18 @@ class StepData:
     kkt_tol: float
     data_range: float
     u_window: tuple[np.ndarray, np.ndarray]
+
+
+def rerecord(info: Any, u: np.ndarray, du: np.ndarray, z: np.ndarray) -> Any:
+    """A copy of the step record ``info`` (``MPC.last``) with another ``u``, ``du``, plan.
+
+    Its derived figures (plan, slacks, predictions, cost, active limits) are then those of
+    ``z``: the record of the generated step, for :class:`~._twin.LockstepMPC`.
+    """
+    out = copy.copy(info)
+    out.u, out.du, out.z = u, du, z[: info.z.size]
+    out._c1, out._cache = None, {}
+    return out
 
 
 def refuse_reason(mpc: object) -> str | None:

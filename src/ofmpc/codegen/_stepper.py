@@ -22,14 +22,15 @@ PATHS = {0: "unconstrained", 1: "fast", 2: "qp", 3: "fallback", 4: "recovery", 5
 REJECTED = -1
 
 
-def _committed(real: Any, hs: int, nv: int, nza: int) -> type[ctypes.Structure]:
+def _committed(real: Any, hs: int, nv: int, nza: int, nu: int) -> type[ctypes.Structure]:
     """The committed fields of ``PREFIX_state`` (the generated header's layout)."""
 
     class Committed(ctypes.Structure):
         _fields_ = [("h", real * hs), ("plan", real * max(1, nv)), ("has_plan", ctypes.c_int),
                     ("primed", ctypes.c_int), ("k", ctypes.c_long), ("nws", ctypes.c_int),
                     ("factored", ctypes.c_int), ("ws", ctypes.c_int * nza), ("path", ctypes.c_int),
-                    ("status", ctypes.c_int), ("iterations", ctypes.c_int)]
+                    ("status", ctypes.c_int), ("iterations", ctypes.c_int),
+                    ("du", real * nu), ("z", real * nza)]
 
     return Committed
 
@@ -70,7 +71,7 @@ class CompiledMPC:
         self._state = ctypes.create_string_buffer(int(size()))
         self._y, self._w = (self._ct * ny)(), (self._ct * ny)()
         self._ua, self._u = (self._ct * nu)(), (self._ct * nu)()
-        self._core = _committed(self._ct, hs, nv, nza).from_buffer(self._state)
+        self._core = _committed(self._ct, hs, nv, nza, nu).from_buffer(self._state)
         self._addr = [ctypes.addressof(b) for b in (self._state, self._y, self._w, self._ua,
                                                     self._u)]
         self._w_np, self._u_np = (np.ctypeslib.as_array(b) for b in (self._w, self._u))
@@ -135,6 +136,16 @@ class CompiledMPC:
         return self._record(0)
 
     @property
+    def du(self) -> np.ndarray:
+        """The last step's increment ``du_k`` (``u_k = u_{k-1} + du_k`` in C, eq. (32))."""
+        return np.array(self._core.du[:], dtype=float)
+
+    @property
+    def z(self) -> np.ndarray:
+        """The last step's plan (its first move as applied) and slacks."""
+        return np.array(self._core.z[:], dtype=float)
+
+    @property
     def k(self) -> int:
         """The step counter."""
         return int(self._core.k)
@@ -171,7 +182,8 @@ class CompiledMPC:
             raise MeasurementError(str(exc)) from exc
         if arr.ndim == 0:
             arr = np.full(self.ny, float(arr))
-        if arr.ndim == 2 or (arr.ndim == 1 and self.ny == 1 and arr.size > 1):
+        if (arr.ndim == 2 and arr.shape[1] == self.ny) or (
+                arr.ndim == 1 and self.ny == 1 and arr.size > 1):
             raise ConfigurationError(
                 f"w: the generated step takes a constant reference of shape ({self.ny},); "
                 f"a preview {arr.shape} is not generated")
