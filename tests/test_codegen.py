@@ -141,8 +141,11 @@ def test_rejected_input_leaves_the_state():
     for k in range(5):
         twin.step(0.1 * k, 1.0)
     assert c.step(0.5, 1.0) == pytest.approx(twin.step(0.5, 1.0), abs=0)
-    with pytest.raises(ConfigurationError, match="preview"):
-        c.step(0.5, np.ones((3, 1)))
+    before = c.state_bytes()
+    for w in (np.ones((3, 2)), np.array([[1.0], [np.nan]]), np.full((40, 1), 1e12)):
+        with pytest.raises(MeasurementError):  # a bad preview
+            c.step(0.5, w)
+        assert c.state_bytes() == before
 
 
 @needs_cc
@@ -270,3 +273,36 @@ def test_lockstep_mpc_catches_a_different_controller():
     traj = simulate(same, sc.model, 60, reference=1.0)
     assert same.last.u == pytest.approx(traj.u[-1], abs=0)
     assert set(traj.path) >= {"qp", "fast"}
+
+
+@needs_cc
+@pytest.mark.parametrize(("name", "No"), [("paper-limits", 0), ("paper-soft", 3), ("mimo4", 0),
+                                          ("overactuated", 2)])
+def test_preview_in_lockstep(name, No):
+    """A reference preview (short ones hold their last row, long ones are cut)."""
+    from dataclasses import replace
+
+    from ofmpc.codegen._stepper import load_state
+    from ofmpc.plants import as_plant
+
+    sc = replace(CASES[name](), No=No)
+    mpc = sc.controller()
+    c = compile(mpc)
+    steps = 150
+    w, d_in, _ = sc.signals(steps + 60)
+    plant = as_plant(sc.plant, sc.model.dt)
+    plant.reset(np.zeros(sc.nu))
+    mpc.reset(u=np.zeros(sc.nu))
+    worst, paths = 0.0, set()
+    for k in range(steps):
+        y = plant.output()
+        preview = w[k + 1 : k + 1 + (k % 7) * 9 + 1]
+        load_state(c, mpc.state())
+        u = mpc.step(y, preview)
+        uc = c.step(y, preview)
+        worst = max(worst, float(np.abs(u - uc).max()))
+        assert (mpc.last.path, mpc.last.status) == (c.path, c.status), k
+        paths.add(c.path)
+        plant.advance(u + d_in[k])
+    assert worst <= 1e-10, worst
+    assert "qp" in paths

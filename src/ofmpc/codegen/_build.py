@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import shutil
 import subprocess
@@ -13,7 +14,7 @@ from typing import Any
 
 from ..exceptions import OFMPCError
 from ._emit import check_prefix, render
-from ._extract import extract
+from ._extract import extract, preview_vector
 
 #: The flags the generated code is built with (and must compile warning-free with).
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
@@ -140,5 +141,6 @@ def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: 
     c_path = out / f"{prefix}.c"
     c_path.write_text(source)
     lib = build_shared([c_path], library_path(out, prefix), cc)
-    sizes = (data.ny, data.nu, data.hs, data.nv, max(1, data.nz), data.o)
-    return CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out)
+    sizes = (data.ny, data.nu, data.hs, data.nv, max(1, data.nz), data.o, data.K_pw.shape[1])
+    return CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out,
+                       functools.partial(preview_vector, mpc))

@@ -33,10 +33,13 @@ static inline real hyp(real a, real b)
 }
 
 /* Problem.step_vectors and Problem.recovering: g, the row bounds, each b_i */
-static void qp_vectors(@P@_state *s, const real *up, const real *lo, const real *hi, int out)
+static void qp_vectors(@P@_state *s, const real *wp, const real *up, const real *lo,
+                       const real *hi, int out)
 {
     const real *hn = s->d + NY;
-    for (int i = 0; i < NV; i++) s->g[i] = dot(KG + i * ND, s->d, ND);
+    for (int i = 0; i < NV; i++)
+        s->g[i] = wp ? dot(KGW + i * NWY, wp, NWY) + dot(KGH + i * HS, hn, HS)
+                     : dot(KG + i * ND, s->d, ND);
     for (int i = NV; i < NZ; i++) s->g[i] = (real)G_SLACK;
     for (int j = 0; j < MH; j++) {
         real sh = dot(ROW_O + j * NU, up, NU);

@@ -19,6 +19,7 @@ typedef @REAL@ @P@_real;
 #define @PU@_NZ @NZ@
 #define @PU@_MI @MI@
 #define @PU@_NZA @NZA@
+#define @PU@_NWY @NWY@
 #define @PU@_MIA @MIA@
 
 /* status codes: ofmpc.Status, and REJECTED for bad input (the state is unchanged) */
@@ -60,6 +61,10 @@ int @P@_step(@P@_state *s, const @P@_real *y, const @P@_real *w, @P@_real *u);
 /* As @P@_step, with the input really applied at the previous step (NULL: as commanded). */
 int @P@_step_applied(@P@_state *s, const @P@_real *y, const @P@_real *w,
                      const @P@_real *u_applied, @P@_real *u);
+/* As @P@_step_applied with a reference preview: wp holds w_{k+No+1} .. w_{k+N}
+   (@PU@_NWY = (N - No) NY values, oldest first; MPC.step's preview, padded and cut). */
+int @P@_step_preview(@P@_state *s, const @P@_real *y, const @P@_real *wp,
+                     const @P@_real *u_applied, @P@_real *u);
 /* Re-apply the last input (du = 0); y may be NULL (output assumed unchanged). */
 int @P@_hold(@P@_state *s, const @P@_real *y, @P@_real *u);
 /* The size of @P@_state in bytes (for bindings). */
@@ -81,6 +86,7 @@ typedef @P@_real real;
 #define NZ @PU@_NZ
 #define MI @PU@_MI
 #define ND (NY + HS)
+#define NWY @PU@_NWY
 #define RABS @FABS@
 #define RSQRT @SQRT@
 @DEFINES@
@@ -154,13 +160,19 @@ static void project(real *du, const real *lo, const real *hi)
 #endif
 }
 
-/* the unconstrained plan (eq. (31)): R v = K_c1 d by back substitution (or the gain) */
-static int unconstrained(const real *d, real *v)
+/* the unconstrained plan (eq. (31)): R v = K_c1 d (a preview wp: R v = K_pw wp + K_ph h)
+   by back substitution, or the explicit gain */
+static int unconstrained(const real *d, const real *wp, real *v)
 {
+    const real *h = d + NY;
 #if EXPLICIT_GAIN
-    for (int i = 0; i < NV; i++) v[i] = dot(GAIN + i * ND, d, ND);
+    for (int i = 0; i < NV; i++)
+        v[i] = wp ? dot(GAIN_W + i * NWY, wp, NWY) + dot(GAIN_H + i * HS, h, HS)
+                  : dot(GAIN + i * ND, d, ND);
 #else
-    for (int i = 0; i < NV; i++) v[i] = dot(K_C1 + i * ND, d, ND);
+    for (int i = 0; i < NV; i++)
+        v[i] = wp ? dot(K_PW + i * NWY, wp, NWY) + dot(K_PH + i * HS, h, HS)
+                  : dot(K_C1 + i * ND, d, ND);
     for (int j = NV - 1; j >= 0; j--) {  /* column-wise, as LAPACK's dtrsv */
         v[j] /= RU[j * NV + j];
         for (int i = 0; i < j; i++) v[i] -= v[j] * RU[i * NV + j];
@@ -201,7 +213,8 @@ static void fallback(@P@_state *s, const real *up)
 }
 
 /* the constrained paths: fast, qp, recovery, fallback; returns the status */
-static int constrained(@P@_state *s, const real *up, real *lo, real *hi, int *path)
+static int constrained(@P@_state *s, const real *wp, const real *up, real *lo, real *hi,
+                       int *path)
 {
     const real *hn = s->d + NY;
     int out = 0, all = 1;
@@ -229,7 +242,7 @@ static int constrained(@P@_state *s, const real *up, real *lo, real *hi, int *pa
         *path = @PU@_PATH_RECOVERY;
         return @PU@_INFEASIBLE;
     }
-    qp_vectors(s, up, lo, hi, out);
+    qp_vectors(s, wp, up, lo, hi, out);
     int status = qp_solve(s);
     if (status == @PU@_OPTIMAL) {
         *path = out ? @PU@_PATH_RECOVERY : @PU@_PATH_QP;
@@ -261,28 +274,31 @@ int @P@_init(@P@_state *s, const real *y0, const real *u0)
     return @PU@_OPTIMAL;
 }
 
-int @P@_step_applied(@P@_state *s, const real *y, const real *w, const real *u_applied,
-                     real *u)
+/* MPC.step: a constant reference w (NY) or a preview wp (NWY), the other NULL */
+static int step(@P@_state *s, const real *y, const real *w, const real *wp,
+                const real *u_applied, real *u)
 {
     real up[NU], lo[NU], hi[NU];
     real *hn = s->d + NY;
     int path = @PU@_PATH_UNCONSTRAINED, status = @PU@_OPTIMAL;
-    if (!bounded(y, NY, (real)DATA_RANGE) || !bounded(w, NY, (real)DATA_RANGE))
+    if (!bounded(y, NY, (real)DATA_RANGE) || (w && !bounded(w, NY, (real)DATA_RANGE))
+        || (wp && !bounded(wp, NWY, (real)DATA_RANGE)))
         return @PU@_REJECTED;
     if (u_applied)
         for (int i = 0; i < NU; i++)
             if (!(u_applied[i] >= UW_LO[i] && u_applied[i] <= UW_HI[i])) return @PU@_REJECTED;
     /* tentative data d = [w; h_k], committed only at the end */
-    for (int i = 0; i < NY; i++) s->d[i] = w[i];
+    if (w)
+        for (int i = 0; i < NY; i++) s->d[i] = w[i];
     measure(s->h, hn, y, s->primed);
     if (u_applied)
         for (int i = 0; i < NU; i++) hn[O_U + i] = u_applied[i];
     for (int i = 0; i < NU; i++) up[i] = hn[O_U + i];
     s->iterations = 0;
     if (!CONSTRAINED || FAST_PATH)
-        if (!unconstrained(s->d, s->v)) return @PU@_REJECTED;
+        if (!unconstrained(s->d, wp, s->v)) return @PU@_REJECTED;
 #if CONSTRAINED
-    status = constrained(s, up, lo, hi, &path);
+    status = constrained(s, wp, up, lo, hi, &path);
 #else
     for (int i = 0; i < NV; i++) s->plan[i] = s->v[i];
     s->has_plan = 1;
@@ -306,9 +322,21 @@ int @P@_step_applied(@P@_state *s, const real *y, const real *w, const real *u_a
     return status;
 }
 
+int @P@_step_applied(@P@_state *s, const real *y, const real *w, const real *u_applied,
+                     real *u)
+{
+    return w ? step(s, y, w, 0, u_applied, u) : @PU@_REJECTED;
+}
+
 int @P@_step(@P@_state *s, const real *y, const real *w, real *u)
 {
     return @P@_step_applied(s, y, w, 0, u);
+}
+
+int @P@_step_preview(@P@_state *s, const real *y, const real *wp, const real *u_applied,
+                     real *u)
+{
+    return wp ? step(s, y, 0, wp, u_applied, u) : @PU@_REJECTED;
 }
 
 int @P@_hold(@P@_state *s, const real *y, real *u)

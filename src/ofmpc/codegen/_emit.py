@@ -147,7 +147,8 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
     summary = (f"ny={data.ny} nu={data.nu} n={data.n} N={data.N} Nu={data.Nu} nz={data.nz} "
                f"inequalities={mi} real={real}")
     sizes = {"NY": data.ny, "NU": data.nu, "HS": data.hs, "NV": data.nv, "NZ": data.nz,
-             "MI": mi, "NZA": max(1, data.nz), "MIA": max(1, mi, mc)}
+             "MI": mi, "NZA": max(1, data.nz), "MIA": max(1, mi, mc),
+             "NWY": data.K_pw.shape[1]}
     defines = {
         "NMOD": data.n, "O_U": data.o, "NF": data.c.size if data.constrained else 0,
         "MC": mc, "MH": data.m_hard, "HAS_LIMITS": int(data.has_limits),
@@ -159,16 +160,20 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
     }
     arrays = [_array("UW_LO", data.u_window[0]), _array("UW_HI", data.u_window[1])]
     if data.gain is not None:
-        arrays.append(_array("GAIN", data.gain))
+        Rinv = scipy.linalg.solve_triangular(data.R, np.eye(data.nv))
+        arrays += [_array("GAIN", data.gain), _array("GAIN_W", Rinv @ data.K_pw),
+                   _array("GAIN_H", Rinv @ data.K_ph)]
     else:
-        arrays += [_array("K_C1", data.K_c1), _array("RU", data.R)]
+        arrays += [_array("K_C1", data.K_c1), _array("K_PW", data.K_pw),
+                   _array("K_PH", data.K_ph), _array("RU", data.R)]
     if data.constrained:
         arrays += [
             _array("DU_MIN", data.du_min), _array("DU_MAX", data.du_max),
             _array("U_MIN", data.u_min), _array("U_MAX", data.u_max),
             *_sparse(np.hstack([data.W, data.E]).reshape(data.c.size, -1), "FWE"),
             _array("FC", data.c),
-            _array("KG", data.K_g), _array("CL0", data.l0), _array("CU0", data.u0),
+            _array("KG", data.K_g), _array("KGW", data.K_gw), _array("KGH", data.K_gh),
+            _array("CL0", data.l0), _array("CU0", data.u0),
             _array("ROW_O", data.row_O), _array("ROW_CH", data.row_channel, "int"),
             _array("MSOFT", data.M_soft), _array("HQ", data.H),
             _array("J0", qp_factor(data.H)),

@@ -42,6 +42,10 @@ class StepData:
     R: np.ndarray
     K_c1: np.ndarray
     gain: np.ndarray | None
+    #: a reference preview ``wp`` (rows No+1 .. N): ``R v = K_pw wp + K_ph h``
+    No: int
+    K_pw: np.ndarray
+    K_ph: np.ndarray
     #: the fast-path rows: a plan with zero slacks meets every limit iff ``W v + E h <= c``
     W: np.ndarray
     E: np.ndarray
@@ -58,6 +62,8 @@ class StepData:
     row_channel: np.ndarray
     M_soft: np.ndarray
     K_g: np.ndarray
+    K_gw: np.ndarray
+    K_gh: np.ndarray
     g_slack: float
     #: per-input hard limits of the first move (``+-inf`` where none)
     du_min: np.ndarray
@@ -71,6 +77,22 @@ class StepData:
     kkt_tol: float
     data_range: float
     u_window: tuple[np.ndarray, np.ndarray]
+
+
+def preview_vector(mpc: Any, w: Any) -> np.ndarray:
+    """The reference of one step as ``MPC.step`` takes it: ``(ny,)`` or the flat preview.
+
+    A preview ``(K, ny)`` is validated whole, padded with its last row and cut to the
+    weighted rows ``No+1 .. N`` (``MPC.step``'s own conversion).
+
+    Raises
+    ------
+    MeasurementError
+        As ``MPC.step`` for a bad reference.
+    """
+    from .._runtime import reference
+
+    return reference(w, mpc.ny, mpc.N, mpc.No)
 
 
 def rerecord(info: Any, u: np.ndarray, du: np.ndarray, z: np.ndarray) -> Any:
@@ -129,12 +151,14 @@ def extract(mpc: MPC) -> StepData:
     return StepData(
         ny=ny, nu=nu, n=pred.n, N=pred.N, Nu=pred.Nu, nv=P.nv, ns=P.ns, nz=P.nz,
         hs=pred.history_size, o=pred.input_slice.start,
-        R=R, K_c1=np.array(P.K_c1), gain=gain,
+        R=R, K_c1=np.array(P.K_c1), gain=gain, No=int(P.No), K_pw=np.array(P.K_pw),
+        K_ph=np.array(P.K_ph),
         W=np.array(fast_W), E=np.array(fast_E), c=np.array(fast_c),
         H=np.array(P.H), C=np.array(P.C), l0=np.array(P.l0), u0=np.array(P.u0),
         lb=np.array(P.lb), ub=np.array(P.ub), m_hard=int(P.m_hard),
         row_O=np.array(P.row_O), row_channel=np.array(P.row_channel, dtype=int),
-        M_soft=np.array(pred.M[P.f_idx]), K_g=np.array(P.K_g),
+        M_soft=np.array(pred.M[P.f_idx]), K_g=np.array(P.K_g), K_gw=np.array(P.K_gw),
+        K_gh=np.array(P.K_gh),
         g_slack=0.5 * float(P.soft_weight),
         du_min=inf * -1 if lim is None else np.array(lim.du_min),
         du_max=inf if lim is None else np.array(lim.du_max),

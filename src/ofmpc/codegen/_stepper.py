@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import reprlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +40,7 @@ class CompiledMPC:
     """A generated controller loaded from its shared library (made by :func:`compile`).
 
     ``step(y, w, u_applied=None)``, ``hold(y=None)`` and ``reset(y=None, u=None)`` as
-    :class:`~ofmpc.MPC`'s (a constant reference only); after a step, ``path``,
+    :class:`~ofmpc.MPC`'s (``w`` a constant or a preview); after a step, ``path``,
     ``status`` and ``iterations`` say what the C step did.
 
     Attributes
@@ -51,8 +52,9 @@ class CompiledMPC:
     """
 
     def __init__(self, lib: ctypes.CDLL, prefix: str, real: str, sizes: tuple[int, ...],
-                 directory: Path) -> None:
-        ny, nu, hs, nv, nza, self._o = sizes
+                 directory: Path, reference: Callable[[Any], np.ndarray]) -> None:
+        ny, nu, hs, nv, nza, self._o, nwy = sizes
+        self._to_reference = reference
         self._lib, self.real, self.ny, self.nu = lib, real, ny, nu
         self.directory = directory
         self._ct = ctypes.c_double if real == "double" else ctypes.c_float
@@ -60,6 +62,11 @@ class CompiledMPC:
         ptr = ctypes.POINTER(self._ct)
         self._init = getattr(lib, f"{prefix}_init")
         self._step = getattr(lib, f"{prefix}_step_applied")
+        self._step_preview = getattr(lib, f"{prefix}_step_preview")
+        self._step_preview.argtypes = [ctypes.c_void_p] * 5
+        self._step_preview.restype = ctypes.c_int
+        self._wp = (self._ct * max(1, nwy))()
+        self._wp_np = np.ctypeslib.as_array(self._wp)
         self._hold = getattr(lib, f"{prefix}_hold")
         size = getattr(lib, f"{prefix}_state_size")
         size.restype = ctypes.c_ulong
@@ -103,24 +110,28 @@ class CompiledMPC:
             The C step rejected ``y``, ``w`` or ``u_applied`` (non-finite, beyond the data
             range or the plausibility window), or they have the wrong shape; the state is
             unchanged.
-        ConfigurationError
-            ``w`` is a preview (the generated step takes a constant reference).
         """
         if type(y) is float and self.ny == 1:  # the common SISO case, fast
             self._y[0] = y
         else:
             self._fill(self._y, y, self.ny, "y")
+        call = self._step
+        a_state, a_y, a_w, a_ua, a_u = self._addr
         if type(w) is float or type(w) is int:
             self._w_np[:] = w
         else:
-            self._reference(w)
-        a_state, a_y, a_w, a_ua, a_u = self._addr
+            vec = self._to_reference(w)
+            if vec.shape == (self.ny,):
+                self._w_np[:] = vec
+            else:  # a preview: rows No+1 .. N
+                self._wp_np[:] = vec
+                call, a_w = self._step_preview, ctypes.addressof(self._wp)
         ua: int | None = a_ua
         if u_applied is not None:
             self._fill(self._ua, u_applied, self.nu, "u_applied")
         else:
             ua = None
-        code = self._step(a_state, a_y, a_w, ua, a_u)
+        code = call(a_state, a_y, a_w, ua, a_u)
         if code == REJECTED:
             raise MeasurementError(
                 f"y, w, u_applied: rejected by the generated step (non-finite, beyond the "
@@ -174,23 +185,6 @@ class CompiledMPC:
             raise error(f"{name}: expected shape ({size},), found {arr.shape}")
         np.ctypeslib.as_array(buf)[:] = arr.astype(self._dtype)
         return buf
-
-    def _reference(self, w: Any) -> None:
-        try:
-            arr = as_float_array(w, "w")
-        except ValueError as exc:
-            raise MeasurementError(str(exc)) from exc
-        if arr.ndim == 0:
-            arr = np.full(self.ny, float(arr))
-        if (arr.ndim == 2 and arr.shape[1] == self.ny) or (
-                arr.ndim == 1 and self.ny == 1 and arr.size > 1):
-            raise ConfigurationError(
-                f"w: the generated step takes a constant reference of shape ({self.ny},); "
-                f"a preview {arr.shape} is not generated")
-        if arr.shape != (self.ny,):
-            raise MeasurementError(f"w: expected a scalar or shape ({self.ny},), found "
-                                   f"{arr.shape}")
-        np.ctypeslib.as_array(self._w)[:] = arr.astype(self._dtype)
 
 
 def load_state(stepper: CompiledMPC, state: dict[str, Any]) -> None:
