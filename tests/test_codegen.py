@@ -200,7 +200,6 @@ def test_options_in_lockstep(options):
 
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"form": "positional"}, "positional"),
-    ({"T": [1.0, -0.8]}, "noise filter"),
     ({"limits": Limits(y_max=1.0, y_hard=True)}, "hard output limits"),
     ({"limits": PAPER_LIMITS, "time_limit": 0.01}, "time_limit"),
 ])
@@ -306,3 +305,37 @@ def test_preview_in_lockstep(name, No):
         plant.advance(u + d_in[k])
     assert worst <= 1e-10, worst
     assert "qp" in paths
+
+
+@needs_cc
+@pytest.mark.parametrize("T", [[1.0, -0.8], [1.0, -1.2, 0.36]])
+@pytest.mark.parametrize("limits", [None, PAPER_LIMITS, SOFT])
+def test_noise_filter_in_lockstep(T, limits):
+    """The noise filter T (its filtered history updated in C), with and without limits.
+
+    With soft output limits and measurement noise the moves agree to 2.3e-10 (measured;
+    the same without T): the exact penalty's weight (1e4) scales the QP's gradient, and
+    both QPs are solved exactly only to that rounding.
+    """
+    sc = paper(True)
+    mpc = MPC(sc.model, N=10, Qu=0.1, T=T, limits=limits)
+    c = compile(mpc)
+    steps = 300
+    w, d_in, _ = sc.signals(steps)
+    noise = 0.02 * np.random.default_rng(1).standard_normal((steps, 1))
+    for sync in (True, False):
+        out = lockstep(mpc, c, sc.plant, w, steps, d_in=d_in, d_out=noise, sync=sync)
+        tol = 1e-10 if limits is not SOFT else 1e-9
+        assert out.worst <= tol and not out.disagreements, (sync, out.worst)
+    c.reset(y=[0.3], u=[0.2])  # at rest: the filtered history y / T(1), u / T(1)
+    mpc.reset(y=[0.3], u=[0.2])
+    from ofmpc.codegen._twin import LockstepMPC
+
+    twin = LockstepMPC(mpc, c)
+    twin.reset(y=[0.3], u=[0.2])
+    np.testing.assert_array_equal(twin.state()["history"], mpc.state()["history"])
+    for k in range(20):
+        if k % 5 == 2:
+            twin.hold(0.3 + 0.01 * k if k % 2 else None)
+        else:
+            twin.step(0.3 + 0.01 * k, 1.0)

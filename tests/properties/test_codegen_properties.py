@@ -155,3 +155,10 @@ def test_invariant_incremental_bookkeeping_on_generated(s, seed):
     mpc = s.mpc()
     inv.assert_incremental_bookkeeping(LockstepMPC(mpc, compile(mpc)), s.plant, 200,
                                        noise=0.01, seed=seed, **s.signals)
+
+
+@examples(3)
+@given(sts.scenarios(max_order=2, noise_filter=True, limits=("du", "u")))
+def test_invariant_limits_respected_with_a_noise_filter_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)

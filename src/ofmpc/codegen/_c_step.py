@@ -110,9 +110,27 @@ static int bounded(const real *x, int n, real limit)
     return 1;
 }
 
-/* Predictor.measure: y_k shifted into the output history (a bumpless start unprimed) */
+/* Predictor.measure: y_k shifted into the output history (a bumpless start unprimed);
+   with a noise filter T, y^f_{k-1} = y_{k-1} - sum_i t_i y^f_{k-1-i} enters the filtered
+   outputs (Predictor._measure_filtered) */
 static void measure(const real *h, real *out, const real *y, int primed)
 {
+    for (int i = O_U; i < HS; i++) out[i] = h[i];
+#if MT
+    if (primed) {
+        real fresh[NY];
+        for (int c = 0; c < NY; c++) {
+            real acc = 0;
+            for (int i = 0; i < MT; i++) acc += TF[i] * h[RAW + i * NY + c];
+            fresh[c] = h[c] - acc;
+        }
+        for (int i = RAW + PF * NY - 1; i >= RAW + NY; i--) out[i] = h[i - NY];
+        for (int c = 0; c < NY; c++) out[RAW + c] = fresh[c];
+    } else {
+        for (int j = 0; j < PF; j++)
+            for (int c = 0; c < NY; c++) out[RAW + j * NY + c] = y[c] / (real)TSUM;
+    }
+#endif
     if (primed) {
         for (int i = O_U - 1; i >= NY; i--) out[i] = h[i - NY];
         for (int i = 0; i < NY; i++) out[i] = y[i];
@@ -120,13 +138,24 @@ static void measure(const real *h, real *out, const real *y, int primed)
         for (int j = 0; j <= NMOD; j++)
             for (int i = 0; i < NY; i++) out[j * NY + i] = y[i];
     }
-    for (int i = O_U; i < HS; i++) out[i] = h[i];
 }
 
-/* Predictor.push_input: u_k shifted into the input history */
+/* Predictor.push_input: u_k shifted into the input history (with T, u^f_{k-1} from the
+   final u_{k-1} first) */
 static void push_input(real *h, const real *u)
 {
-    for (int i = HS - 1; i >= O_U + NU; i--) h[i] = h[i - NU];
+#if MT
+    const int uf = RAW + PF * NY;
+    real fresh[NU];
+    for (int c = 0; c < NU; c++) {
+        real acc = 0;
+        for (int i = 0; i < MT; i++) acc += TF[i] * h[uf + i * NU + c];
+        fresh[c] = h[O_U + c] - acc;
+    }
+    for (int i = HS - 1; i >= uf + NU; i--) h[i] = h[i - NU];
+    for (int c = 0; c < NU; c++) h[uf + c] = fresh[c];
+#endif
+    for (int i = RAW - 1; i >= O_U + NU; i--) h[i] = h[i - NU];
     for (int i = 0; i < NU; i++) h[O_U + i] = u[i];
 }
 
@@ -268,6 +297,12 @@ int @P@_init(@P@_state *s, const real *y0, const real *u0)
         for (int i = 0; i < NY; i++) s->h[j * NY + i] = y[i];
     for (int j = 0; j < NMOD; j++)
         for (int i = 0; i < NU; i++) s->h[O_U + j * NU + i] = u[i];
+#if MT  /* Predictor.steady_history: the filtered ones y / T(1), u / T(1) */
+    for (int j = 0; j < PF; j++)
+        for (int i = 0; i < NY; i++) s->h[RAW + j * NY + i] = (real)G_T * y[i];
+    for (int j = 0; j < QF; j++)
+        for (int i = 0; i < NU; i++) s->h[RAW + PF * NY + j * NU + i] = (real)G_T * u[i];
+#endif
     s->primed = y0 != 0;
     s->path = @PU@_PATH_NONE;
     s->status = @PU@_OPTIMAL;

@@ -38,6 +38,12 @@ class StepData:
     nz: int
     hs: int
     o: int
+    #: the noise filter ``T = [1, t_1 .. t_m]`` (``m = 0``: none): the raw history's
+    #: length, then ``p`` filtered outputs and ``q`` filtered inputs
+    T: np.ndarray
+    raw: int
+    p: int
+    q: int
     #: the unconstrained plan: ``R v = K_c1 [w; h]`` (R upper triangular), or ``gain``
     R: np.ndarray
     K_c1: np.ndarray
@@ -116,8 +122,6 @@ def refuse_reason(mpc: object) -> str | None:
         return "mpc: only ARX models are generated (state-space models are not)"
     if mpc.form != "incremental":
         return "form: only the incremental form is generated (positional is not)"
-    if mpc.predictor.T.size > 1:
-        return "T: a noise filter is not generated (T filters need the filtered history)"
     if mpc.problem.hard_outputs:
         return ("limits.y_hard: hard output limits (their relaxation ladder) are not "
                 "generated; use soft output limits")
@@ -150,7 +154,8 @@ def extract(mpc: MPC) -> StepData:
     lo_win, hi_win = mpc._u_window
     return StepData(
         ny=ny, nu=nu, n=pred.n, N=pred.N, Nu=pred.Nu, nv=P.nv, ns=P.ns, nz=P.nz,
-        hs=pred.history_size, o=pred.input_slice.start,
+        hs=pred.history_size, o=pred.input_slice.start, T=np.array(pred.T, dtype=float),
+        raw=int(pred.raw_size), p=int(pred._p), q=int(pred._q),
         R=R, K_c1=np.array(P.K_c1), gain=gain, No=int(P.No), K_pw=np.array(P.K_pw),
         K_ph=np.array(P.K_ph),
         W=np.array(fast_W), E=np.array(fast_E), c=np.array(fast_c),
