@@ -200,7 +200,6 @@ def test_options_in_lockstep(options):
 
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"form": "positional"}, "positional"),
-    ({"limits": Limits(y_max=1.0, y_hard=True)}, "hard output limits"),
     ({"limits": PAPER_LIMITS, "time_limit": 0.01}, "time_limit"),
 ])
 def test_unsupported_configurations_refused(kwargs, match):
@@ -339,3 +338,35 @@ def test_noise_filter_in_lockstep(T, limits):
             twin.hold(0.3 + 0.01 * k if k % 2 else None)
         else:
             twin.step(0.3 + 0.01 * k, 1.0)
+
+
+@needs_cc
+@pytest.mark.parametrize("y_hard", [True, (True,)])
+def test_hard_output_limits_and_the_ladder_in_lockstep(y_hard):
+    """Hard output limits: the configured rung, and the softened one when they cannot hold."""
+    from ofmpc.codegen._stepper import load_state
+    from ofmpc.plants import as_plant
+
+    sc = paper(True)
+    lim = Limits(du_min=-0.5, du_max=0.5, u_min=-1.0, u_max=2.5, y_min=-0.6, y_max=1.6,
+                 y_hard=y_hard)
+    mpc = MPC(sc.model, N=10, Qu=0.1, limits=lim)
+    c = compile(mpc)
+    steps = 400
+    w, d_in, _ = sc.signals(steps)
+    d_out = np.where((np.arange(steps) // 37) % 5 == 3, 0.5, 0.0)[:, None]  # kicks
+    plant = as_plant(sc.plant, sc.model.dt)
+    plant.reset(np.zeros(1))
+    mpc.reset(u=np.zeros(1))
+    worst, seen = 0.0, set()
+    for k in range(steps):
+        y = plant.output() + d_out[k]
+        load_state(c, mpc.state())
+        u, uc = mpc.step(y, w[k]), c.step(y, w[k])
+        info = mpc.last
+        assert (info.path, info.status, info.rung) == (c.path, c.status, c.rung), k
+        worst = max(worst, float(np.abs(u - uc).max()))
+        seen.add((info.path, info.rung))
+        plant.advance(u + d_in[k])
+    assert worst <= 1e-9, worst
+    assert {("qp", "configured"), ("qp", "softened")} <= seen, seen

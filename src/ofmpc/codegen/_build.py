@@ -141,6 +141,7 @@ def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: 
     c_path = out / f"{prefix}.c"
     c_path.write_text(source)
     lib = build_shared([c_path], library_path(out, prefix), cc)
-    sizes = (data.ny, data.nu, data.hs, data.nv, max(1, data.nz), data.o, data.K_pw.shape[1])
+    nza = max([1] + [rd.nz for rd in data.rungs])  # the header's NZA
+    sizes = (data.ny, data.nu, data.hs, data.nv, nza, data.o, data.K_pw.shape[1])
     return CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out,
                        functools.partial(preview_vector, mpc))

@@ -280,7 +280,7 @@ static int qp_solve(@P@_state *s)
 {
     int iq, it = 0, status = @PU@_ITERATION_LIMIT;
     memset(s->act, 0, sizeof s->act);
-    iq = warm_start(s, WARM_START ? s->nws : 0);
+    iq = warm_start(s, WARM_START && s->ws_rung == R_ID ? s->nws : 0);
     for (int pass = 0; pass <= MAXIT; pass++) {
         int ip = -1;
         real worst = -(real)FEAS_TOL;
@@ -311,6 +311,7 @@ static int qp_solve(@P@_state *s)
     s->iterations = it;
     s->nws = status == @PU@_OPTIMAL ? iq : 0;
     s->factored = status == @PU@_OPTIMAL;  /* J and R are those of ws */
+    s->ws_rung = R_ID;
     for (int k = 0; k < s->nws; k++) s->ws[k] = s->A[k];
     return status;
 }

@@ -37,12 +37,13 @@ typedef struct {
     @P@_real plan[@PU@_NV];       /* last plan (warm start of the fallback) */
     int has_plan, primed;
     long k;
-    int nws, factored;            /* working set of the last QP (warm start), and */
-    int ws[@PU@_NZA];             /* whether J, R below are its factors */
+    int nws, factored, ws_rung;   /* working set of the last QP (warm start), whether */
+    int ws[@PU@_NZA];             /* J, R below are its factors, its rung */
     /* the last step */
     int path, status, iterations;
     @P@_real du[@PU@_NU];          /* its increment du_k (u_k = u_{k-1} + du_k, eq. (32)) */
     @P@_real z[@PU@_NZA];          /* its plan (first move as applied) and slacks */
+    int rung;                     /* its rung: 0 configured, 1 softened, -1 none */
     /* workspace of one step (not state: overwritten by every step) */
     @P@_real d[@PU@_NY + @PU@_HS], v[@PU@_NZA], g[@PU@_NZA], b[@PU@_MIA];
     @P@_real lrow[@PU@_MIA], urow[@PU@_MIA], sv[@PU@_MIA];
@@ -268,11 +269,19 @@ static int constrained(@P@_state *s, const real *wp, const real *up, real *lo, r
         }
         s->has_plan = 0;
         s->nws = 0;
+        s->rung = -1;
         *path = @PU@_PATH_RECOVERY;
         return @PU@_INFEASIBLE;
     }
     qp_vectors(s, wp, up, lo, hi, out);
     int status = qp_solve(s);
+#if LADDER  /* hard output limits not met: the same limits softened (limits.py) */
+    if (status != @PU@_OPTIMAL) {
+        qp_vectors_R1(s, wp, up, lo, hi, out);
+        status = qp_solve_R1(s);
+        s->rung = 1;
+    }
+#endif
     if (status == @PU@_OPTIMAL) {
         *path = out ? @PU@_PATH_RECOVERY : @PU@_PATH_QP;
         for (int i = 0; i < NV; i++) s->plan[i] = s->v[i];
@@ -280,6 +289,7 @@ static int constrained(@P@_state *s, const real *wp, const real *up, real *lo, r
         return status;
     }
     s->nws = 0;
+    s->rung = -1;
     fallback(s, up);
     *path = @PU@_PATH_FALLBACK;
     return status;
@@ -330,6 +340,7 @@ static int step(@P@_state *s, const real *y, const real *w, const real *wp,
         for (int i = 0; i < NU; i++) hn[O_U + i] = u_applied[i];
     for (int i = 0; i < NU; i++) up[i] = hn[O_U + i];
     s->iterations = 0;
+    s->rung = 0;
     if (!CONSTRAINED || FAST_PATH)
         if (!unconstrained(s->d, wp, s->v)) return @PU@_REJECTED;
 #if CONSTRAINED
@@ -393,6 +404,7 @@ int @P@_hold(@P@_state *s, const real *y, real *u)
     s->primed = s->primed || y != 0;
     s->k++;
     s->path = @PU@_PATH_HOLD;
+    s->rung = -1;
     s->status = @PU@_OPTIMAL;
     s->iterations = 0;
     return @PU@_OPTIMAL;

@@ -15,7 +15,7 @@ import scipy.linalg
 from ..exceptions import ConfigurationError
 from ._c_qp import QP
 from ._c_step import HEADER, STEP
-from ._extract import StepData
+from ._extract import RungData, StepData
 
 #: per real type: the C type, its fabs/sqrt, the largest value, and the QP's tolerances
 #: (feasibility of the dual method, linear dependence of a normal, verification floor)
@@ -43,8 +43,8 @@ class Constraints:
     b0: np.ndarray
 
 
-def constraints(data: StepData) -> Constraints:
-    """The inequalities of ``data``'s QP, box bounds first (see :class:`Constraints`)."""
+def constraints(data: RungData) -> Constraints:
+    """The inequalities of a rung's QP, box bounds first (see :class:`Constraints`)."""
     nz = data.nz
     eye = np.eye(nz)
     N, row, box, sign, b0 = [], [], [], [], []
@@ -66,6 +66,38 @@ def constraints(data: StepData) -> Constraints:
                 b0.append(0.0)
     return Constraints(np.array(N).reshape(-1, nz), np.array(row, dtype=int),
                        np.array(box, dtype=int), np.array(sign), np.array(b0))
+
+
+#: The names of the QP's code and data that each rung of the ladder has its own of.
+_RUNG_NAMES = ("JA", "RA", "bscale", "hyp", "qp_vectors", "slack", "jtn", "add_constraint",
+               "delete_constraint", "settle", "warm_start", "verify", "dual_step", "qp_solve",
+               "NZ", "MI", "MC", "MH", "KG", "KGW", "KGH", "CL0", "CU0", "ROW_O", "ROW_CH",
+               "MSOFT", "HQ", "J0", "CI_PTR", "CI_IDX", "CI_VAL", "CI_ROW", "CI_SIGN", "CI_B0",
+               "G_SLACK", "R_ID")
+
+
+def _rung(rd: RungData, r: int) -> tuple[list[str], str, int]:
+    """One rung's ``(arrays and defines, QP code, inequalities)``; names suffixed for r > 0."""
+    suffix = "" if r == 0 else f"_R{r}"
+    cons = constraints(rd)
+    lines = [f"#define {name}{suffix} {value}" for name, value in (
+        ("MC", rd.C.shape[0]), ("MH", rd.m_hard), ("G_SLACK", repr(rd.g_slack)), ("R_ID", r))]
+    if r:  # the first rung's NZ and MI are the header's
+        lines += [f"#define NZ{suffix} {rd.nz}", f"#define MI{suffix} {cons.row.size}"]
+    for name, values, ctype in (
+            ("KG", rd.K_g, "real"), ("KGW", rd.K_gw, "real"), ("KGH", rd.K_gh, "real"),
+            ("CL0", rd.l0, "real"), ("CU0", rd.u0, "real"), ("ROW_O", rd.row_O, "real"),
+            ("ROW_CH", rd.row_channel, "int"), ("MSOFT", rd.M_soft, "real"),
+            ("HQ", rd.H, "real"), ("J0", qp_factor(rd.H), "real"),
+            ("CI_ROW", cons.row, "int"), ("CI_SIGN", cons.sign.astype(int), "int"),
+            ("CI_B0", cons.b0, "real")):
+        lines.append(_array(name + suffix, values, ctype))
+    lines += _sparse(cons.N, "CI", suffix)
+    code = QP
+    if r:
+        for name in _RUNG_NAMES:
+            code = re.sub(rf"\b{name}\b", name + suffix, code)
+    return lines, code, cons.row.size
 
 
 def _num(x: float) -> str:
@@ -99,16 +131,17 @@ def _wrap(body: str, width: int = 96) -> list[str]:
     return out
 
 
-def _sparse(N: np.ndarray, name: str = "CI") -> list[str]:
-    """``N`` as compressed rows: ``NAME_PTR``, ``NAME_IDX``, ``NAME_VAL``."""
+def _sparse(N: np.ndarray, name: str = "CI", suffix: str = "") -> list[str]:
+    """``N`` as compressed rows: ``NAME_PTR``, ``NAME_IDX``, ``NAME_VAL`` (+ ``suffix``)."""
     ptr, idx, val = [0], [], []
     for row in N:
         nz = np.flatnonzero(row)
         idx.extend(nz.tolist())
         val.extend(row[nz].tolist())
         ptr.append(len(idx))
-    return [_array(f"{name}_PTR", np.array(ptr), "int"),
-            _array(f"{name}_IDX", np.array(idx), "int"), _array(f"{name}_VAL", np.array(val))]
+    return [_array(f"{name}_PTR{suffix}", np.array(ptr), "int"),
+            _array(f"{name}_IDX{suffix}", np.array(idx), "int"),
+            _array(f"{name}_VAL{suffix}", np.array(val))]
 
 
 def check_prefix(prefix: str) -> str:
@@ -128,38 +161,11 @@ def qp_factor(H: np.ndarray) -> np.ndarray:
 
 def default_max_iter(data: StepData) -> int:
     """The default iteration cap of the QP: three changes per constraint and variable."""
-    return max(50, 3 * (2 * data.nz + 2 * data.C.shape[0]))
+    return max(50, max(3 * (2 * rd.nz + 2 * rd.C.shape[0]) for rd in data.rungs))
 
 
-def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
-           max_iter: int | None = None) -> tuple[str, str]:
-    """The text of ``(PREFIX.h, PREFIX.c)`` for the step of ``data``."""
-    prefix = check_prefix(prefix)
-    if real not in REALS:
-        raise ConfigurationError(f"real: expected 'double' or 'float', found {real!r}")
-    ctype, fabs, sqrt, huge, feas, dep, floor = REALS[real]
-    cap = default_max_iter(data) if max_iter is None else max_iter
-    if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or not 1 <= cap <= 10**6:
-        raise ConfigurationError(f"max_iter: expected an integer in 1..1e6, found {max_iter!r}")
-    cons = constraints(data)
-    mi = cons.row.size if data.constrained else 0
-    mc = data.C.shape[0]
-    summary = (f"ny={data.ny} nu={data.nu} n={data.n} N={data.N} Nu={data.Nu} nz={data.nz} "
-               f"inequalities={mi} real={real}")
-    sizes = {"NY": data.ny, "NU": data.nu, "HS": data.hs, "NV": data.nv, "NZ": data.nz,
-             "MI": mi, "NZA": max(1, data.nz), "MIA": max(1, mi, mc),
-             "NWY": data.K_pw.shape[1]}
-    defines = {
-        "NMOD": data.n, "O_U": data.o, "NF": data.c.size if data.constrained else 0,
-        "MC": mc, "MH": data.m_hard, "HAS_LIMITS": int(data.has_limits),
-        "CONSTRAINED": int(data.constrained), "FAST_PATH": int(data.fast_path),
-        "WARM_START": int(data.warm_start), "EXPLICIT_GAIN": int(data.gain is not None),
-        "MAXIT": int(cap), "MAX_ABS": repr(huge), "DATA_RANGE": repr(min(data.data_range, huge)),
-        "KKT_TOL": repr(max(data.kkt_tol, floor)), "FEAS_TOL": repr(feas), "DEP_TOL": repr(dep),
-        "G_SLACK": repr(data.g_slack), "MT": data.T.size - 1, "RAW": data.raw,
-        "PF": data.p, "QF": data.q, "TSUM": repr(float(data.T.sum())),
-        "G_T": repr(1.0 / float(data.T.sum())),
-    }
+def _data(data: StepData) -> list[str]:
+    """The constant arrays of the step outside the QP."""
     arrays = [_array("UW_LO", data.u_window[0]), _array("UW_HI", data.u_window[1])]
     if data.T.size > 1:
         arrays.append(_array("TF", data.T[1:]))
@@ -175,18 +181,42 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
             _array("DU_MIN", data.du_min), _array("DU_MAX", data.du_max),
             _array("U_MIN", data.u_min), _array("U_MAX", data.u_max),
             *_sparse(np.hstack([data.W, data.E]).reshape(data.c.size, -1), "FWE"),
-            _array("FC", data.c),
-            _array("KG", data.K_g), _array("KGW", data.K_gw), _array("KGH", data.K_gh),
-            _array("CL0", data.l0), _array("CU0", data.u0),
-            _array("ROW_O", data.row_O), _array("ROW_CH", data.row_channel, "int"),
-            _array("MSOFT", data.M_soft), _array("HQ", data.H),
-            _array("J0", qp_factor(data.H)),
-            *_sparse(cons.N), _array("CI_ROW", cons.row, "int"),
-            _array("CI_SIGN", cons.sign.astype(int), "int"), _array("CI_B0", cons.b0),
-        ]
+            _array("FC", data.c)]
+    return arrays
+
+
+def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
+           max_iter: int | None = None) -> tuple[str, str]:
+    """The text of ``(PREFIX.h, PREFIX.c)`` for the step of ``data``."""
+    prefix = check_prefix(prefix)
+    if real not in REALS:
+        raise ConfigurationError(f"real: expected 'double' or 'float', found {real!r}")
+    ctype, fabs, sqrt, huge, feas, dep, floor = REALS[real]
+    cap = default_max_iter(data) if max_iter is None else max_iter
+    if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or not 1 <= cap <= 10**6:
+        raise ConfigurationError(f"max_iter: expected an integer in 1..1e6, found {max_iter!r}")
+    rungs = [_rung(rd, r) for r, rd in enumerate(data.rungs)] if data.constrained else []
+    mi = rungs[0][2] if rungs else 0
+    mia = max([1, data.C.shape[0]] + [m for _, _, m in rungs])
+    nza = max([1] + [rd.nz for rd in data.rungs])
+    summary = (f"ny={data.ny} nu={data.nu} n={data.n} N={data.N} Nu={data.Nu} nz={data.nz} "
+               f"inequalities={mi} rungs={len(rungs)} real={real}")
+    sizes = {"NY": data.ny, "NU": data.nu, "HS": data.hs, "NV": data.nv, "NZ": data.nz,
+             "MI": mi, "NZA": nza, "MIA": mia, "NWY": data.K_pw.shape[1]}
+    defines = {
+        "NMOD": data.n, "O_U": data.o, "NF": data.c.size if data.constrained else 0,
+        "HAS_LIMITS": int(data.has_limits), "LADDER": int(len(rungs) > 1),
+        "CONSTRAINED": int(data.constrained), "FAST_PATH": int(data.fast_path),
+        "WARM_START": int(data.warm_start), "EXPLICIT_GAIN": int(data.gain is not None),
+        "MAXIT": int(cap), "MAX_ABS": repr(huge), "DATA_RANGE": repr(min(data.data_range, huge)),
+        "KKT_TOL": repr(max(data.kkt_tol, floor)), "FEAS_TOL": repr(feas), "DEP_TOL": repr(dep),
+        "MT": data.T.size - 1, "RAW": data.raw, "PF": data.p, "QF": data.q,
+        "TSUM": repr(float(data.T.sum())), "G_T": repr(1.0 / float(data.T.sum())),
+    }
+    arrays = _data(data) + [line for lines, _, _ in rungs for line in lines]
     subst = {"@SUMMARY@": summary, "@REAL@": ctype, "@FABS@": fabs, "@SQRT@": sqrt,
              "@DEFINES@": "\n".join(f"#define {k} {v}" for k, v in defines.items()),
-             "@DATA@": "\n".join(arrays), "@QP@": QP if data.constrained else ""}
+             "@DATA@": "\n".join(arrays), "@QP@": "".join(code for _, code, _ in rungs)}
     header = HEADER
     for key, value in sizes.items():
         header = header.replace(f"@{key}@", str(value))

@@ -21,6 +21,43 @@ from ..predictor import Predictor
 
 
 @dataclass(frozen=True)
+class RungData:
+    """The QP of one rung of the relaxation ladder (the limits as configured, or softened).
+
+    ``min 1/2 z'Hz + g'z``, ``l <= C z <= u``, ``lb <= z <= ub`` with ``g_v = K_g [w; h]``
+    (a preview: ``K_gw wp + K_gh h``), ``g_s = g_slack``; the row bounds ``l0, u0`` move
+    with ``row_O u_{k-1}`` (the first ``m_hard`` rows) and ``M_soft h`` (the output rows).
+    """
+
+    nz: int
+    ns: int
+    H: np.ndarray
+    C: np.ndarray
+    l0: np.ndarray
+    u0: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    m_hard: int
+    row_O: np.ndarray
+    row_channel: np.ndarray
+    M_soft: np.ndarray
+    K_g: np.ndarray
+    K_gw: np.ndarray
+    K_gh: np.ndarray
+    g_slack: float
+
+
+def rung_data(P: Any) -> RungData:
+    """The :class:`RungData` of the problem ``P`` (``mpc.problem`` or a ladder rung's)."""
+    return RungData(
+        nz=int(P.nz), ns=int(P.ns), H=np.array(P.H), C=np.array(P.C), l0=np.array(P.l0),
+        u0=np.array(P.u0), lb=np.array(P.lb), ub=np.array(P.ub), m_hard=int(P.m_hard),
+        row_O=np.array(P.row_O), row_channel=np.array(P.row_channel, dtype=int),
+        M_soft=np.array(P.predictor.M[P.f_idx]), K_g=np.array(P.K_g),
+        K_gw=np.array(P.K_gw), K_gh=np.array(P.K_gh), g_slack=0.5 * float(P.soft_weight))
+
+
+@dataclass(frozen=True)
 class StepData:
     """The constant data of one controller's step, as plain arrays (see :func:`extract`).
 
@@ -83,6 +120,16 @@ class StepData:
     kkt_tol: float
     data_range: float
     u_window: tuple[np.ndarray, np.ndarray]
+    #: the ladder's second rung (hard output limits softened), or None
+    softened: RungData | None = None
+
+    @property
+    def rungs(self) -> list[RungData]:
+        """The QPs tried in turn: the limits as configured, then softened (if any)."""
+        first = RungData(self.nz, self.ns, self.H, self.C, self.l0, self.u0, self.lb, self.ub,
+                         self.m_hard, self.row_O, self.row_channel, self.M_soft, self.K_g,
+                         self.K_gw, self.K_gh, self.g_slack)
+        return [first] if self.softened is None else [first, self.softened]
 
 
 def preview_vector(mpc: Any, w: Any) -> np.ndarray:
@@ -122,9 +169,6 @@ def refuse_reason(mpc: object) -> str | None:
         return "mpc: only ARX models are generated (state-space models are not)"
     if mpc.form != "incremental":
         return "form: only the incremental form is generated (positional is not)"
-    if mpc.problem.hard_outputs:
-        return ("limits.y_hard: hard output limits (their relaxation ladder) are not "
-                "generated; use soft output limits")
     if mpc.options["time_limit"] is not None:
         return ("time_limit: a step budget in seconds is not generated; the C QP has an "
                 "iteration cap (max_iter) instead")
@@ -173,4 +217,5 @@ def extract(mpc: MPC) -> StepData:
         fast_path=bool(opts["fast_path"]), warm_start=bool(opts["warm_start"]),
         kkt_tol=float(opts["kkt_tol"]), data_range=float(opts["data_range"]),
         u_window=(np.array(lo_win, dtype=float), np.array(hi_win, dtype=float)),
+        softened=rung_data(mpc._rungs[1].problem) if len(mpc._rungs) > 1 else None,
     )

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import as_float_array
-from ..exceptions import ConfigurationError, MeasurementError
+from ..exceptions import ConfigurationError, MeasurementError, OFMPCError
 from ..solvers import Status
 
 #: C status codes -> :class:`~ofmpc.Status` (``-1``, a rejected input, raises instead)
@@ -21,6 +21,8 @@ STATUSES = {0: Status.OPTIMAL, 1: Status.INACCURATE, 2: Status.INFEASIBLE,
 PATHS = {0: "unconstrained", 1: "fast", 2: "qp", 3: "fallback", 4: "recovery", 5: "hold",
          -1: ""}
 REJECTED = -1
+#: C rung codes -> ``StepInfo.rung``
+RUNGS = {0: "configured", 1: "softened", -1: ""}
 
 
 def _committed(real: Any, hs: int, nv: int, nza: int, nu: int) -> type[ctypes.Structure]:
@@ -29,9 +31,10 @@ def _committed(real: Any, hs: int, nv: int, nza: int, nu: int) -> type[ctypes.St
     class Committed(ctypes.Structure):
         _fields_ = [("h", real * hs), ("plan", real * max(1, nv)), ("has_plan", ctypes.c_int),
                     ("primed", ctypes.c_int), ("k", ctypes.c_long), ("nws", ctypes.c_int),
-                    ("factored", ctypes.c_int), ("ws", ctypes.c_int * nza), ("path", ctypes.c_int),
+                    ("factored", ctypes.c_int), ("ws_rung", ctypes.c_int),
+                    ("ws", ctypes.c_int * nza), ("path", ctypes.c_int),
                     ("status", ctypes.c_int), ("iterations", ctypes.c_int),
-                    ("du", real * nu), ("z", real * nza)]
+                    ("du", real * nu), ("z", real * nza), ("rung", ctypes.c_int)]
 
     return Committed
 
@@ -85,7 +88,11 @@ class CompiledMPC:
         self.status: Status | None = None
         self.path = ""
         self.iterations = 0
+        self.rung = ""
         self.reset()
+        if (self._core.path, self._core.k, self._core.rung) != (-1, 0, 0):
+            raise OFMPCError(  # the mirror of the header's struct is wrong: never read it
+                f"the binding's view of {prefix}_state does not match the generated header")
 
     # -- state ----------------------------------------------------------------------------
     def reset(self, y: Any = None, u: Any = None) -> None:
@@ -169,6 +176,7 @@ class CompiledMPC:
     def _record(self, code: int) -> np.ndarray:
         core = self._core
         self.path, self.status = PATHS[core.path], STATUSES[code]
+        self.rung = RUNGS[core.rung]
         self.iterations = core.iterations
         return self._u_np.astype(float)
 
