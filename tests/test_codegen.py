@@ -199,7 +199,6 @@ def test_options_in_lockstep(options):
 
 
 @pytest.mark.parametrize(("kwargs", "match"), [
-    ({"form": "positional"}, "positional"),
     ({"limits": PAPER_LIMITS, "time_limit": 0.01}, "time_limit"),
 ])
 def test_unsupported_configurations_refused(kwargs, match):
@@ -370,3 +369,61 @@ def test_hard_output_limits_and_the_ladder_in_lockstep(y_hard):
         plant.advance(u + d_in[k])
     assert worst <= 1e-9, worst
     assert {("qp", "configured"), ("qp", "softened")} <= seen, seen
+
+
+@needs_cc
+@pytest.mark.parametrize("limits", [None, PAPER_LIMITS, SOFT])
+def test_positional_form_in_lockstep(limits):
+    """The paper's positional baseline (Fig. 2): plan of amplitudes, held after Nu moves."""
+    sc = paper(True)
+    mpc = MPC(sc.model, N=10, Nu=4, Qu=0.1, form="positional", limits=limits)
+    c = compile(mpc)
+    w, d_in, _ = sc.signals(300)
+    for sync in (True, False):
+        out = lockstep(mpc, c, sc.plant, w, 300, d_in=d_in, sync=sync)
+        assert out.worst <= 1e-9 and not out.disagreements, (sync, out.worst)
+    for u0 in (5.0, -4.0):  # beyond the range: recovery, then the hold and the fallback
+        out = lockstep(mpc, c, sc.plant, w, 40, d_in=d_in, u0=u0)
+        assert out.worst <= 1e-9 and not out.disagreements
+    from ofmpc.codegen import LockstepMPC
+
+    twin = LockstepMPC(mpc, c)
+    for k in range(30):
+        if k % 4 == 1:
+            twin.hold(None if k % 8 == 1 else 0.1 * k)
+        else:
+            twin.step(0.05 * k, 1.0)
+
+
+@needs_cc
+def test_positional_fallback_planted_fault():
+    """Positional, iteration cap 1: the fallback holds the previous plan's amplitudes."""
+    sc = SCENARIOS["mimo4"]()
+    mpc = MPC(sc.model, N=15, Nu=5, Qu=0.3, form="positional", limits=sc.limits)
+    c = compile(mpc, max_iter=1)
+    from ofmpc.codegen._stepper import load_state
+    from ofmpc.plants import as_plant
+
+    plant = as_plant(sc.plant, sc.model.dt)
+    w, d_in, _ = sc.signals(80)
+    plant.reset(np.zeros(4))
+    mpc.reset(u=np.zeros(4))
+    lim = mpc.problem.limits
+    fallbacks = 0
+    for k in range(80):
+        y = plant.output()
+        state = mpc.state()
+        load_state(c, state)
+        uc = c.step(y, w[k])
+        u_prev = state["history"][mpc.predictor.input_slice]
+        u = mpc.step(y, w[k])
+        if c.path == "fallback":
+            fallbacks += 1
+            plan = state["plan"]
+            target = u_prev if plan is None else plan[4:8]
+            lo = np.maximum(lim.du_min, lim.u_min - u_prev)
+            hi = np.minimum(lim.du_max, lim.u_max - u_prev)
+            np.testing.assert_allclose(uc, u_prev + np.clip(target - u_prev, lo, hi),
+                                       atol=1e-12)
+        plant.advance(u + d_in[k])
+    assert fallbacks >= 3

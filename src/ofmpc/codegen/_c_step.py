@@ -190,6 +190,17 @@ static void project(real *du, const real *lo, const real *hi)
 #endif
 }
 
+/* the first move of the plan v clipped (MPC.step): the increment itself, or, in the
+   positional form, u_{k-1} + the clipped increment v_0 - u_{k-1} */
+static void first_move(real *v, const real *up, const real *lo, const real *hi)
+{
+    if (POSITIONAL)
+        for (int i = 0; i < NU; i++) v[i] -= up[i];
+    project(v, lo, hi);
+    if (POSITIONAL)
+        for (int i = 0; i < NU; i++) v[i] = up[i] + v[i];
+}
+
 /* the unconstrained plan (eq. (31)): R v = K_c1 d (a preview wp: R v = K_pw wp + K_ph h)
    by back substitution, or the explicit gain */
 static int unconstrained(const real *d, const real *wp, real *v)
@@ -233,10 +244,11 @@ static int meets_limits(const real *v, const real *h)
 static void fallback(@P@_state *s, const real *up)
 {
     real lo[NU], hi[NU];
-    for (int i = 0; i < NV; i++)
-        s->v[i] = !s->has_plan ? 0 : (i + NU < NV ? s->plan[i + NU] : 0);
+    for (int i = 0; i < NV; i++)  /* positional: u held at the last amplitude */
+        s->v[i] = !s->has_plan ? (POSITIONAL ? up[i % NU] : 0)
+                  : (i + NU < NV ? s->plan[i + NU] : (POSITIONAL ? s->plan[i] : 0));
     first_move_bounds(up, lo, hi);
-    project(s->v, lo, hi);
+    first_move(s->v, up, lo, hi);
     for (int i = 0; i < NV; i++) s->plan[i] = s->v[i];
     s->has_plan = 1;
     for (int i = NV; i < NZ; i++) s->v[i] = 0;
@@ -261,12 +273,15 @@ static int constrained(@P@_state *s, const real *wp, const real *up, real *lo, r
     for (int i = 0; i < NU; i++) {
         if (lo[i] > hi[i]) out = 1; else all = 0;
     }
-    if (out && all) {  /* MPC._recovery: toward the range at the rate limit */
+    if (out && (all || POSITIONAL)) {  /* MPC._recovery: toward the range at the rate limit */
+        real d0[NU];
         for (int i = 0; i < NZ; i++) s->v[i] = 0;
         for (int i = 0; i < NU; i++) {
             real clip = rmin(rmax((real)0, lo[i]), hi[i]);
-            s->v[i] = lo[i] > hi[i] ? (lo[i] > 0 ? hi[i] : lo[i]) : clip;
+            d0[i] = lo[i] > hi[i] ? (lo[i] > 0 ? hi[i] : lo[i]) : clip;
         }
+        for (int i = 0; i < (POSITIONAL ? NV : NU); i++)
+            s->v[i] = POSITIONAL ? up[i % NU] + d0[i % NU] : d0[i];
         s->has_plan = 0;
         s->nws = 0;
         s->rung = -1;
@@ -351,12 +366,12 @@ static int step(@P@_state *s, const real *y, const real *w, const real *wp,
     for (int i = 0; i < NU; i++) { lo[i] = -(real)INFINITY; hi[i] = (real)INFINITY; }
 #endif
     /* the hard limits hold exactly (Problem.project), u_k = u_{k-1} + du_k (eq. (32)) */
-    project(s->v, lo, hi);
+    first_move(s->v, up, lo, hi);
     if (path == @PU@_PATH_FAST && NZ == NV)  /* the Python plan is this very vector */
         for (int i = 0; i < NU; i++) s->plan[i] = s->v[i];
     for (int i = 0; i < NU; i++) {
-        u[i] = up[i] + s->v[i];
-        s->du[i] = s->v[i];
+        u[i] = POSITIONAL ? s->v[i] : up[i] + s->v[i];
+        s->du[i] = POSITIONAL ? u[i] - up[i] : s->v[i];
     }
     for (int i = 0; i < NZ; i++) s->z[i] = s->v[i];
     push_input(hn, u);
@@ -396,9 +411,10 @@ int @P@_hold(@P@_state *s, const real *y, real *u)
         u[i] = s->h[O_U + i];
         s->du[i] = 0;
     }
-    for (int i = 0; i < NZ; i++) s->z[i] = 0;
+    for (int i = 0; i < NZ; i++) s->z[i] = POSITIONAL && i < NV ? u[i % NU] : 0;
     if (s->has_plan) {
-        for (int i = 0; i < NV; i++) s->plan[i] = i + NU < NV ? s->plan[i + NU] : 0;
+        for (int i = 0; i < NV; i++)
+            s->plan[i] = i + NU < NV ? s->plan[i + NU] : (POSITIONAL ? s->plan[i] : 0);
     }
     push_input(s->h, u);
     s->primed = s->primed || y != 0;

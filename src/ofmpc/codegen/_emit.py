@@ -206,6 +206,7 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
     defines = {
         "NMOD": data.n, "O_U": data.o, "NF": data.c.size if data.constrained else 0,
         "HAS_LIMITS": int(data.has_limits), "LADDER": int(len(rungs) > 1),
+        "POSITIONAL": int(data.positional),
         "CONSTRAINED": int(data.constrained), "FAST_PATH": int(data.fast_path),
         "WARM_START": int(data.warm_start), "EXPLICIT_GAIN": int(data.gain is not None),
         "MAXIT": int(cap), "MAX_ABS": repr(huge), "DATA_RANGE": repr(min(data.data_range, huge)),

@@ -114,6 +114,7 @@ class StepData:
     u_min: np.ndarray
     u_max: np.ndarray
     has_limits: bool
+    positional: bool
     constrained: bool
     fast_path: bool
     warm_start: bool
@@ -167,8 +168,6 @@ def refuse_reason(mpc: object) -> str | None:
                 "state-space controllers are not generated)")
     if not isinstance(mpc.model, ARXModel) or type(mpc.predictor) is not Predictor:
         return "mpc: only ARX models are generated (state-space models are not)"
-    if mpc.form != "incremental":
-        return "form: only the incremental form is generated (positional is not)"
     if mpc.options["time_limit"] is not None:
         return ("time_limit: a step budget in seconds is not generated; the C QP has an "
                 "iteration cap (max_iter) instead")
@@ -213,7 +212,8 @@ def extract(mpc: MPC) -> StepData:
         du_max=inf if lim is None else np.array(lim.du_max),
         u_min=inf * -1 if lim is None else np.array(lim.u_min),
         u_max=inf if lim is None else np.array(lim.u_max),
-        has_limits=lim is not None, constrained=bool(mpc._constrained),
+        has_limits=lim is not None, positional=mpc.form == "positional",
+        constrained=bool(mpc._constrained),
         fast_path=bool(opts["fast_path"]), warm_start=bool(opts["warm_start"]),
         kkt_tol=float(opts["kkt_tol"]), data_range=float(opts["data_range"]),
         u_window=(np.array(lo_win, dtype=float), np.array(hi_win, dtype=float)),
