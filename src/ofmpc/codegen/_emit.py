@@ -13,8 +13,9 @@ import numpy as np
 import scipy.linalg
 
 from ..exceptions import ConfigurationError
+from ._c_header import HEADER
 from ._c_qp import QP
-from ._c_step import HEADER, STEP
+from ._c_step import STEP
 from ._extract import RungData, StepData
 
 #: per real type: the C type, its fabs/sqrt, the largest value, and the QP's tolerances
