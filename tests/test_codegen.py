@@ -209,6 +209,13 @@ def test_unsupported_configurations_refused(kwargs, match):
         export_c(mpc, "/nonexistent-never-written")
 
 
+def test_adaptive_and_other_objects_refused(tmp_path):
+    from ofmpc.codegen import export_c
+
+    with pytest.raises(ConfigurationError, match="expected an ofmpc.MPC"):
+        export_c(object(), tmp_path)
+
+
 def test_state_space_model_refused(tmp_path):
     import control
 
