@@ -395,11 +395,25 @@ def test_positional_form_in_lockstep(limits):
     from ofmpc.codegen import LockstepMPC
 
     twin = LockstepMPC(mpc, c)
-    for k in range(30):
+    for k in range(30):  # arrays: MPC.step's array route (floats: see the xfail below)
         if k % 4 == 1:
-            twin.hold(None if k % 8 == 1 else 0.1 * k)
+            twin.hold(None if k % 8 == 1 else np.array([0.1 * k]))
         else:
-            twin.step(0.05 * k, 1.0)
+            twin.step(np.array([0.05 * k]), np.array([1.0]))
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "core (issue 11): MPC.step's scalar route (_step1, SISO called with floats) applies "
+    "u = u_prev + v[0] in the positional form too, where v[0] is an amplitude; "
+    "MPC._scalar needs `and pred.form == 'incremental'`"))
+def test_positional_scalar_route_equals_the_array_route():
+    """Independent of the C: the same positional controller, floats versus arrays."""
+    sc = paper(True)
+    a = MPC(sc.model, N=10, Nu=4, Qu=0.1, form="positional")
+    b = MPC(sc.model, N=10, Nu=4, Qu=0.1, form="positional")
+    for k in range(4):
+        np.testing.assert_allclose(a.step(0.05 * k, 1.0),
+                                   b.step(np.array([0.05 * k]), np.array([1.0])), atol=1e-12)
 
 
 @needs_cc

@@ -7,12 +7,10 @@ changes its data layout, this module is the one to update.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from ..controller import MPC
 from ..exceptions import ConfigurationError
@@ -53,7 +51,7 @@ def rung_data(P: Any) -> RungData:
         nz=int(P.nz), ns=int(P.ns), H=np.array(P.H), C=np.array(P.C), l0=np.array(P.l0),
         u0=np.array(P.u0), lb=np.array(P.lb), ub=np.array(P.ub), m_hard=int(P.m_hard),
         row_O=np.array(P.row_O), row_channel=np.array(P.row_channel, dtype=int),
-        M_soft=np.array(P.predictor.M[P.f_idx]), K_g=np.array(P.K_g),
+        M_soft=np.array(P.M_soft), K_g=np.array(P.K_g),
         K_gw=np.array(P.K_gw), K_gh=np.array(P.K_gh), g_slack=0.5 * float(P.soft_weight))
 
 
@@ -155,10 +153,9 @@ def rerecord(info: Any, u: np.ndarray, du: np.ndarray, z: np.ndarray) -> Any:
     Its derived figures (plan, slacks, predictions, cost, active limits) are then those of
     ``z``: the record of the generated step, for :class:`~._twin.LockstepMPC`.
     """
-    out = copy.copy(info)
-    out.u, out.du, out.z = u, du, z[: info.z.size]
-    out._c1, out._cache = None, {}
-    return out
+    fields = list(info._f)  # StepInfo's field tuple: k, u, du, z, ..., c1 (index 17), ...
+    fields[1], fields[2], fields[3], fields[17] = u, du, z[: info.z.size], None
+    return type(info)._of(tuple(fields))
 
 
 def refuse_reason(mpc: object) -> str | None:
@@ -189,23 +186,22 @@ def extract(mpc: MPC) -> StepData:
     nu, ny = pred.nu, pred.ny
     lim = P.limits
     inf = np.full(nu, np.inf)
-    R = np.array(mpc._R, dtype=float)
-    gain = None
-    if opts["explicit_gain"]:
-        gain = scipy.linalg.solve_triangular(R, np.eye(P.nv)) @ P.K_c1
-    fast_W, fast_E, fast_c = P._fast_W, P._fast_E, P._fast_c
+    fp = mpc.fastpath  # the QR factor, the folded maps, the explicit gain, the fast rows
+    R = np.array(fp.R, dtype=float)
+    gain = None if fp.gain is None else np.array(fp.gain[0])
+    fast_W, fast_E, fast_c = fp.W, fp.E, fp.c
     lo_win, hi_win = mpc._u_window
     return StepData(
         ny=ny, nu=nu, n=pred.n, N=pred.N, Nu=pred.Nu, nv=P.nv, ns=P.ns, nz=P.nz,
         hs=pred.history_size, o=pred.input_slice.start, T=np.array(pred.T, dtype=float),
         raw=int(pred.raw_size), p=int(pred._p), q=int(pred._q),
-        R=R, K_c1=np.array(P.K_c1), gain=gain, No=int(P.No), K_pw=np.array(P.K_pw),
-        K_ph=np.array(P.K_ph),
+        R=R, K_c1=np.array(fp.K_c1), gain=gain, No=int(P.No), K_pw=np.array(fp.K_pw),
+        K_ph=np.array(fp.K_ph),
         W=np.array(fast_W), E=np.array(fast_E), c=np.array(fast_c),
         H=np.array(P.H), C=np.array(P.C), l0=np.array(P.l0), u0=np.array(P.u0),
         lb=np.array(P.lb), ub=np.array(P.ub), m_hard=int(P.m_hard),
         row_O=np.array(P.row_O), row_channel=np.array(P.row_channel, dtype=int),
-        M_soft=np.array(pred.M[P.f_idx]), K_g=np.array(P.K_g), K_gw=np.array(P.K_gw),
+        M_soft=np.array(P.M_soft), K_g=np.array(P.K_g), K_gw=np.array(P.K_gw),
         K_gh=np.array(P.K_gh),
         g_slack=0.5 * float(P.soft_weight),
         du_min=inf * -1 if lim is None else np.array(lim.du_min),
@@ -217,5 +213,5 @@ def extract(mpc: MPC) -> StepData:
         fast_path=bool(opts["fast_path"]), warm_start=bool(opts["warm_start"]),
         kkt_tol=float(opts["kkt_tol"]), data_range=float(opts["data_range"]),
         u_window=(np.array(lo_win, dtype=float), np.array(hi_win, dtype=float)),
-        softened=rung_data(mpc._rungs[1].problem) if len(mpc._rungs) > 1 else None,
+        softened=rung_data(mpc._rungs[1].data) if len(mpc._rungs) > 1 else None,
     )

@@ -74,8 +74,7 @@ class LockstepMPC:
 
     def _sync(self) -> None:
         info = self._mpc.last
-        self._mpc.restore(self.state())
-        self._mpc.last = info
+        self._mpc.restore(self.state())  # (it forgets its record: ours is kept)
         self._last = rerecord(info, self._c.u_prev, self._c.du, self._c.z)
 
     def step(self, y: Any, w: Any, *, u_applied: Any = None, time_limit: Any = None) -> np.ndarray:
