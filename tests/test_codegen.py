@@ -448,3 +448,29 @@ def test_positional_fallback_planted_fault():
                                        atol=1e-12)
         plant.advance(u + d_in[k])
     assert fallbacks >= 3
+
+
+@needs_cc
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_warning_free_at_every_optimisation_level(tmp_path, real):
+    """-std=c99 -Wall -Wextra -Werror -pedantic at -O0/-O1/-O3/-Os, every feature on."""
+    import subprocess
+
+    from ofmpc.codegen import CFLAGS, export_c
+
+    sc = paper(True)
+    hard = Limits(du_min=-0.5, du_max=0.5, u_min=-1.0, u_max=2.5, y_max=1.6, y_hard=True)
+    configs = {
+        "plain": MPC(sc.model, N=10),
+        "ladder_T": MPC(sc.model, N=10, T=[1.0, -0.8], limits=hard),
+        "positional_gain": MPC(sc.model, N=10, Nu=3, form="positional", limits=SOFT,
+                               explicit_gain=True, fast_path=False),
+    }
+    flags = [f for f in CFLAGS if not f.startswith("-O")]
+    for name, mpc in configs.items():
+        _, c_file = export_c(mpc, tmp_path / name, real=real)
+        for opt in ("-O0", "-O1", "-O3", "-Os"):
+            done = subprocess.run([find_compiler(), *flags, opt, "-c", "-o",
+                                   str(tmp_path / name / "x.o"), str(c_file)],
+                                  capture_output=True, text=True, check=False)
+            assert done.returncode == 0, (name, opt, done.stderr[:2000])
