@@ -216,17 +216,48 @@ def test_adaptive_and_other_objects_refused(tmp_path):
         export_c(object(), tmp_path)
 
 
-def test_state_space_model_refused(tmp_path):
+def test_measured_state_space_model_refused(tmp_path):
     import control
 
     from ofmpc.codegen import export_c
     from ofmpc.statespace import StateSpaceModel
 
-    sys = control.ss(control.tf([1.0], [1.0, 1.0]))
-    model = StateSpaceModel.from_control(control.c2d(sys, 0.1))
-    mpc = MPC(model, N=10)
-    with pytest.raises(ConfigurationError, match="state-space|ARX"):
-        export_c(mpc, tmp_path)
+    sys = control.c2d(control.ss(control.tf([1.0], [1.0, 1.0])), 0.1)
+    model = StateSpaceModel.from_control(sys, observer="measured")
+    with pytest.raises(ConfigurationError, match="measured"):
+        export_c(MPC(model, N=10), tmp_path)
+
+
+@needs_cc
+@pytest.mark.parametrize("limits", [None, PAPER_LIMITS, SOFT])
+def test_state_space_observer_in_lockstep(limits):
+    """A state-space model with its observer (Kalman gain): xhat updated in C."""
+    import control
+
+    from ofmpc.statespace import StateSpaceModel
+
+    plant = control.tf([1.0], [1.0, 2.0, 1.0])
+    model = StateSpaceModel.from_control(control.c2d(control.ss(plant), 0.1))
+    mpc = MPC(model, N=10, Qu=0.1, limits=limits)
+    c = compile(mpc)
+    sc = paper(True)
+    w, d_in, _ = sc.signals(300)
+    noise = 0.01 * np.random.default_rng(3).standard_normal((300, 1))
+    for sync in (True, False):
+        out = lockstep(mpc, c, sc.plant, w, 300, d_in=d_in, d_out=noise, sync=sync)
+        tol = 1e-10 if limits is not SOFT else 1e-9
+        assert out.worst <= tol and not out.disagreements, (sync, out.worst)
+        assert limits is None or "qp" in {p for p, _ in out.paths}
+    from ofmpc.codegen import LockstepMPC
+
+    twin = LockstepMPC(mpc, c)
+    twin.reset(y=[0.2], u=[0.4])  # at rest: xhat at the observer's fixed point
+    np.testing.assert_allclose(twin.state()["history"], mpc.state()["history"], atol=1e-14)
+    for k in range(20):
+        if k % 6 == 2:
+            twin.hold(None if k % 4 else np.array([0.25]))
+        else:
+            twin.step(np.array([0.2 + 0.01 * k]), np.array([1.0]))
 
 
 def test_no_compiler_names_what_to_install(monkeypatch):

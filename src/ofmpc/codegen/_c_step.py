@@ -49,6 +49,21 @@ static int bounded(const real *x, int n, real limit)
    outputs (Predictor._measure_filtered) */
 static void measure(const real *h, real *out, const real *y, int primed)
 {
+#if SS_NX  /* StateSpacePredictor.measure (observer): h = [y_k, xhat_{k-1}, u_{k-1}] */
+    for (int i = O_U; i < HS; i++) out[i] = h[i];
+    for (int i = 0; i < SS_NX; i++) {
+        real acc = 0;
+        if (primed) {
+            acc = h[NY + i];
+        } else {  /* the observer's fixed point at (y, u_{k-1}) */
+            for (int j = 0; j < NY; j++) acc += SS_REST[i * (NY + NU) + j] * y[j];
+            for (int j = 0; j < NU; j++) acc += SS_REST[i * (NY + NU) + NY + j] * h[O_U + j];
+        }
+        out[NY + i] = acc;
+    }
+    for (int i = 0; i < NY; i++) out[i] = y[i];
+    return;
+#endif
     for (int i = O_U; i < HS; i++) out[i] = h[i];
 #if MT
     if (primed) {
@@ -78,6 +93,13 @@ static void measure(const real *h, real *out, const real *y, int primed)
    final u_{k-1} first) */
 static void push_input(real *h, const real *u)
 {
+#if SS_NX  /* StateSpacePredictor.push_input: xhat_k = F h_k, then u_k */
+    real xk[SS_NX];
+    for (int i = 0; i < SS_NX; i++) xk[i] = dot(SS_F + i * HS, h, HS);
+    for (int i = 0; i < SS_NX; i++) h[NY + i] = xk[i];
+    for (int i = 0; i < NU; i++) h[O_U + i] = u[i];
+    return;
+#endif
 #if MT
     const int uf = RAW + PF * NY;
     real fresh[NU];
@@ -251,6 +273,13 @@ int @P@_init(@P@_state *s, const real *y0, const real *u0)
     if (!bounded(y, NY, (real)MAX_ABS) || !bounded(u, NU, (real)MAX_ABS))
         return @PU@_REJECTED;
     memset(s, 0, sizeof *s);
+#if SS_NX  /* StateSpacePredictor.steady_history: xhat at the observer's fixed point */
+    for (int i = 0; i < NY; i++) s->h[i] = y[i];
+    for (int i = 0; i < SS_NX; i++)
+        s->h[NY + i] = dot(SS_REST + i * (NY + NU), y, NY)
+                       + dot(SS_REST + i * (NY + NU) + NY, u, NU);
+    for (int i = 0; i < NU; i++) s->h[O_U + i] = u[i];
+#else
     for (int j = 0; j <= NMOD; j++)
         for (int i = 0; i < NY; i++) s->h[j * NY + i] = y[i];
     for (int j = 0; j < NMOD; j++)
@@ -260,6 +289,7 @@ int @P@_init(@P@_state *s, const real *y0, const real *u0)
         for (int i = 0; i < NY; i++) s->h[RAW + j * NY + i] = (real)G_T * y[i];
     for (int j = 0; j < QF; j++)
         for (int i = 0; i < NU; i++) s->h[RAW + PF * NY + j * NU + i] = (real)G_T * u[i];
+#endif
 #endif
     s->primed = y0 != 0;
     s->path = @PU@_PATH_NONE;

@@ -170,6 +170,8 @@ def _data(data: StepData) -> list[str]:
     arrays = [_array("UW_LO", data.u_window[0]), _array("UW_HI", data.u_window[1])]
     if data.T.size > 1:
         arrays.append(_array("TF", data.T[1:]))
+    if data.nx:
+        arrays += [_array("SS_F", data.ss_F), _array("SS_REST", data.ss_rest)]
     if data.gain is not None:
         Rinv = scipy.linalg.solve_triangular(data.R, np.eye(data.nv))
         arrays += [_array("GAIN", data.gain), _array("GAIN_W", Rinv @ data.K_pw),
@@ -212,7 +214,7 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
         "WARM_START": int(data.warm_start), "EXPLICIT_GAIN": int(data.gain is not None),
         "MAXIT": int(cap), "MAX_ABS": repr(huge), "DATA_RANGE": repr(min(data.data_range, huge)),
         "KKT_TOL": repr(max(data.kkt_tol, floor)), "FEAS_TOL": repr(feas), "DEP_TOL": repr(dep),
-        "MT": data.T.size - 1, "RAW": data.raw, "PF": data.p, "QF": data.q,
+        "MT": data.T.size - 1, "RAW": data.raw, "PF": data.p, "QF": data.q, "SS_NX": data.nx,
         "TSUM": repr(float(data.T.sum())), "G_T": repr(1.0 / float(data.T.sum())),
     }
     arrays = _data(data) + [line for lines, _, _ in rungs for line in lines]

@@ -16,6 +16,7 @@ from ..controller import MPC
 from ..exceptions import ConfigurationError
 from ..models import ARXModel
 from ..predictor import Predictor
+from ..statespace import StateSpacePredictor
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,11 @@ class StepData:
     raw: int
     p: int
     q: int
+    #: a state-space model's observer (``nx = 0``: an ARX model): ``xhat_k = ss_F h_k``,
+    #: at rest ``xhat = ss_rest [y; u]``
+    nx: int
+    ss_F: np.ndarray
+    ss_rest: np.ndarray
     #: the unconstrained plan: ``R v = K_c1 [w; h]`` (R upper triangular), or ``gain``
     R: np.ndarray
     K_c1: np.ndarray
@@ -163,12 +169,26 @@ def refuse_reason(mpc: object) -> str | None:
     if type(mpc) is not MPC:
         return (f"mpc: expected an ofmpc.MPC, found {type(mpc).__name__} (adaptive and "
                 "state-space controllers are not generated)")
-    if not isinstance(mpc.model, ARXModel) or type(mpc.predictor) is not Predictor:
-        return "mpc: only ARX models are generated (state-space models are not)"
+    pred = mpc.predictor
+    if type(pred) is StateSpacePredictor:
+        if pred.measured:
+            return ("model: a state-space model with measured states (observer='measured') "
+                    "is not generated; its observer form is")
+    elif not isinstance(mpc.model, ARXModel) or type(pred) is not Predictor:
+        return f"model: {type(mpc.model).__name__} is not generated (ARX and state-space are)"
     if mpc.options["time_limit"] is not None:
         return ("time_limit: a step budget in seconds is not generated; the C QP has an "
                 "iteration cap (max_iter) instead")
     return None
+
+
+def _history(pred: Any) -> dict[str, Any]:
+    """The history's update: ARX (its noise filter) or a state-space observer."""
+    if type(pred) is StateSpacePredictor:
+        return {"T": np.ones(1), "raw": int(pred.history_size), "p": 0, "q": 0,
+                "nx": int(pred.nx), "ss_F": np.array(pred._F), "ss_rest": np.array(pred._rest)}
+    return {"T": np.array(pred.T, dtype=float), "raw": int(pred.raw_size), "p": int(pred._p),
+            "q": int(pred._q), "nx": 0, "ss_F": np.zeros((0, 0)), "ss_rest": np.zeros((0, 0))}
 
 
 def extract(mpc: MPC) -> StepData:
@@ -193,8 +213,7 @@ def extract(mpc: MPC) -> StepData:
     lo_win, hi_win = mpc._u_window
     return StepData(
         ny=ny, nu=nu, n=pred.n, N=pred.N, Nu=pred.Nu, nv=P.nv, ns=P.ns, nz=P.nz,
-        hs=pred.history_size, o=pred.input_slice.start, T=np.array(pred.T, dtype=float),
-        raw=int(pred.raw_size), p=int(pred._p), q=int(pred._q),
+        hs=pred.history_size, o=pred.input_slice.start, **_history(pred),
         R=R, K_c1=np.array(fp.K_c1), gain=gain, No=int(P.No), K_pw=np.array(fp.K_pw),
         K_ph=np.array(fp.K_ph),
         W=np.array(fast_W), E=np.array(fast_E), c=np.array(fast_c),
