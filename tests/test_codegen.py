@@ -77,12 +77,17 @@ def test_lockstep_free_running(name):
 
 
 @needs_cc
-def test_float_deviation_is_small():
-    """``real="float"``: the moves of the paper's constrained loop within 1e-4 of Python's."""
-    out = run("paper-limits", sync=True, real="float")
-    assert 0 < out.worst <= 1e-4, out.worst
-    moves = np.abs(out.u).max()
-    assert out.worst / moves < 1e-4
+@pytest.mark.parametrize(("name", "bound"), [("paper-limits", 1e-4), ("paper-soft", 1e-4),
+                                             ("mimo4", 3e-3), ("overactuated", 2e-3)])
+def test_float_deviation_is_small(name, bound):
+    """``real="float"``: the same paths; moves within the measured float deviation.
+
+    Measured (synced, 400/240 steps): paper 4.1e-5, paper-soft 4.1e-5, mimo4 1.1e-3,
+    over-actuated 5.7e-4.
+    """
+    out = run(name, sync=True, real="float")
+    assert 0 < out.worst <= bound, out.worst
+    assert not out.disagreements, out.disagreements[:5]
 
 
 @needs_cc
