@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import tempfile
 import uuid
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -121,7 +122,7 @@ def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: 
 
     The stepper (:class:`~ofmpc.codegen.CompiledMPC`) starts at rest as ``mpc.reset()``
     does; arguments as :func:`export_c`, ``directory`` defaults to a new temporary one
-    and ``cc`` to ``$CC``, ``gcc`` or ``cc``.
+    (removed when the stepper is) and ``cc`` to ``$CC``, ``gcc`` or ``cc``.
 
     Raises
     ------
@@ -143,5 +144,8 @@ def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: 
     lib = build_shared([c_path], library_path(out, prefix), cc)
     nza = max([1] + [rd.nz for rd in data.rungs])  # the header's NZA
     sizes = (data.ny, data.nu, data.hs, data.nv, nza, data.o, data.K_pw.shape[1])
-    return CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out,
-                       functools.partial(preview_vector, mpc))
+    stepper = CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out,
+                          functools.partial(preview_vector, mpc))
+    if directory is None:  # a temporary directory goes with the stepper (the library is
+        weakref.finalize(stepper, shutil.rmtree, out, True)  # loaded: its file may go)
+    return stepper
