@@ -510,3 +510,46 @@ def test_warning_free_at_every_optimisation_level(tmp_path, real):
                                    str(tmp_path / name / "x.o"), str(c_file)],
                                   capture_output=True, text=True, check=False)
             assert done.returncode == 0, (name, opt, done.stderr[:2000])
+
+
+@needs_cc
+def test_a_plain_c_program_uses_the_pair(tmp_path):
+    """The pair on its own: a C main (no Python) steps it and prints what Python computes."""
+    import subprocess
+
+    from ofmpc.codegen import CFLAGS, export_c
+
+    mpc = paper(True).controller()
+    export_c(mpc, tmp_path, prefix="ctl")
+    (tmp_path / "main.c").write_text(r"""
+#include <stdio.h>
+#include "ctl.h"
+int main(void)
+{
+    ctl_state s;  /* static memory only: no allocation anywhere */
+    double u0[1] = {0.0}, y[1], w[1] = {1.0}, u[1], bad[1] = {0.0};
+    ctl_init(&s, 0, u0);
+    for (int k = 0; k < 40; k++) {
+        y[0] = 0.03 * k;
+        int status = ctl_step(&s, y, w, u);
+        printf("%.17g %d %d\n", u[0], s.path, status);
+    }
+    bad[0] = bad[0] / bad[0];  /* NaN */
+    printf("%d %ld\n", ctl_step(&s, bad, w, u), s.k);
+    return 0;
+}
+""")
+    exe = tmp_path / "main"
+    done = subprocess.run([find_compiler(), *CFLAGS, "-o", str(exe), str(tmp_path / "main.c"),
+                           str(tmp_path / "ctl.c"), "-lm"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    lines = subprocess.run([str(exe)], capture_output=True, text=True,
+                           check=True).stdout.splitlines()
+    paths = {0: "unconstrained", 1: "fast", 2: "qp"}
+    assert {int(line.split()[1]) for line in lines[:40]} == {1, 2}  # fast and QP steps
+    for k, line in enumerate(lines[:40]):
+        u, path, status = line.split()
+        assert float(u) == pytest.approx(float(mpc.step(np.array([0.03 * k]), 1.0)[0]),
+                                         abs=1e-10)
+        assert paths[int(path)] == mpc.last.path and int(status) == 0
+    assert lines[40] == "-1 40"  # REJECTED, the step counter unchanged
