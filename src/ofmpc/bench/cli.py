@@ -137,6 +137,9 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
     prog.add_argument("--no-progress", action="store_false", dest="progress")
     _add_view(p)
     p.add_argument("--list", action="store_true", help="list scenarios and backends, then exit")
+    p.add_argument("--codegen", action="store_true",
+                   help="time the generated C controller instead (ofmpc.bench.codegen_rows; "
+                        "default scenarios paper, paper-limits)")
 
 
 def _add_report(sub: Any) -> None:
@@ -246,6 +249,16 @@ def main(args: argparse.Namespace) -> int:
     try:
         if args.list:
             return _list()
+        if getattr(args, "codegen", False):
+            from ..codegen import CompilerNotFound
+            from .codegen_rows import codegen_rows, table
+
+            try:
+                print(table(codegen_rows(args.scenario, args.steps)))
+            except CompilerNotFound as exc:
+                print(f"ofmpc bench --codegen: {exc}", file=sys.stderr)
+                return 2
+            return 0
         suite = SUITES[args.suite]
         if args.problem is not None:
             from .problem import load_problem
