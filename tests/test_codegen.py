@@ -7,7 +7,7 @@ import functools
 import numpy as np
 import pytest
 
-from ofmpc import MPC, Limits
+from ofmpc import MPC, ARXModel, Limits
 from ofmpc.bench.scenarios import PAPER_LIMITS, SCENARIOS, paper
 from ofmpc.codegen import CompilerNotFound, compile, find_compiler
 from ofmpc.codegen._lockstep import lockstep
@@ -549,3 +549,19 @@ int main(void)
                                          abs=1e-10)
         assert paths[int(path)] == mpc.last.path and int(status) == 0
     assert lines[40] == "-1 40"  # REJECTED, the step counter unchanged
+
+
+@pytest.mark.parametrize(("model", "kwargs", "match"), [
+    (ARXModel(a=[-1.5, 0.6], b=[0.1, 0.05], bv=[0.0, 0.2, 0.1], dt=1.0), {},
+     "^model: measured disturbances"),
+    (None, {"N": 30, "Nu": [1, 1, 2, 4, 8], "limits": PAPER_LIMITS}, "^Nu: move blocking"),
+])
+def test_features_the_c_step_lacks_are_refused_not_ignored(model, kwargs, match):
+    """A measured-disturbance model or a blocked horizon would give other moves in C (no v
+    input; the fallback's one-move shift): export refuses them, naming the argument."""
+    from ofmpc.codegen import export_c
+
+    mpc = MPC(paper().model if model is None else model, **{"N": 10, **kwargs})
+    with pytest.raises(ConfigurationError, match=match):
+        export_c(mpc, "/nonexistent-never-written")
+    assert MPC(paper().model, N=30, Nu=5).predictor.blocks[:-1] == (1, 1, 1, 1)  # plain Nu
