@@ -190,3 +190,17 @@ def test_the_siso_float_route_equals_the_array_route_in_both_forms(form, limits)
         assert a.last.z.tolist() == b.last.z.tolist()
         u = float(ua[0])
         y, y1, u1 = 1.81 * y - 0.82 * y1 + 0.0047 * u + 0.0044 * u1 + 0.01, y, u
+
+
+def test_the_record_of_a_step_cannot_reach_into_the_controller():
+    """last.z is read-only (it is the controller's kept plan on the QR paths); last's
+    history and reference are copies: a later step leaves an earlier record as it was."""
+    mpc = MPC(PAPER, N=10, limits=Limits(du_min=-0.05, du_max=0.05))
+    mpc.step(0.0, 1.0)
+    info = mpc.last
+    z, h = info.z.copy(), info.history.copy()
+    with pytest.raises(ValueError, match="read-only"):
+        info.z[0] = 1.0
+    for k in range(5):
+        mpc.step(0.01 * k, -1.0)
+    assert info.z.tolist() == z.tolist() and info.history.tolist() == h.tolist()

@@ -105,6 +105,7 @@ class Stepping(QPSteps):
         self._primed = True
         k = self.k
         self.k = k + 1
+        z.flags.writeable = False  # the record's plan (shared with the kept plan): read-only
         self._record = (k, u, du, z, Status.OPTIMAL, "solved", path, "qr", 0, solve_time,
                         time.perf_counter() - t0, 0.0, "configured", None, self.problem,
                         d_used, None, c1, self._options["limit_tol"])
@@ -206,6 +207,7 @@ class Stepping(QPSteps):
         self.k = k + 1
         du, z, status, raw, path, backend, its, solve_time, violation, rung, verdict, data, \
             d_used, preview, c1 = fields
+        z.flags.writeable = False  # the record's plan (shared with the kept plan): read-only
         self._record = (k, u, du, z, status, raw, path, backend, its, solve_time,
                         time.perf_counter() - t0, violation, rung, verdict, data, d_used,
                         preview, c1, self._options["limit_tol"])
