@@ -39,11 +39,10 @@ from ._arx_args import (
     _disturbance_matrices,
     _matrices,
     _pad,
-    _past,
-    _samples,
     channel_names,
     noise_filter,
 )
+from ._arx_simulate import simulate_arx
 from ._validation import (
     finite,
     from_control_hint,
@@ -384,26 +383,7 @@ class ARXModel:
         -------
         y : ndarray, shape ``(T, ny)``
         """
-        n, ny, nu, nd = self.n, self.ny, self.nu, self.nd
-        u_arr = _samples(u, nu, "u")
-        T = u_arr.shape[0]
-        v_arr = np.zeros((T, nd)) if v is None else _samples(v, nd, "v")
-        if v_arr.shape[0] != T:
-            raise DimensionError(f"v: expected {T} samples as u, found {v_arr.shape[0]}")
-        yp = _past(y_past, (n, ny), "y_past")
-        up = _past(u_past, (n, nu), "u_past")
-        vp = _past(v_past, (n, nd), "v_past")
-        ys = np.vstack([yp, np.zeros((T, ny))])
-        us = np.vstack([up, u_arr])
-        vs = np.vstack([vp, v_arr])
-        for k in range(T):
-            kk = k + n
-            acc = np.zeros(ny)
-            for i in range(1, n + 1):
-                acc += (self.B[i - 1] @ us[kk - i] + self.Bv[i - 1] @ vs[kk - i]
-                        - self.A[i - 1] @ ys[kk - i])
-            ys[kk] = acc
-        return ys[n:]
+        return simulate_arx(self.A, self.B, self.Bv, u, y_past, u_past, v, v_past)
 
     def __repr__(self) -> str:
         tail = f", T={self.T.tolist()}" if self.T.size > 1 else ""
