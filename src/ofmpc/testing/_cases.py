@@ -54,7 +54,12 @@ class Tuning:
 
 @dataclass
 class Scenario:
-    """A model, a tuning that stabilises it, a plant, signals and limits that fit together."""
+    """A model, a tuning that stabilises it, a plant, signals and limits that fit together.
+
+    ``measured_disturbance`` (per-sample ``(steps, nd)``, or ``None``) is the measured
+    disturbance of a model with ``Bv``: it drives the plant's disturbance inputs and goes
+    to the controller as ``v`` (:func:`ofmpc.simulate`'s ``measured_disturbance``).
+    """
 
     model: ARXModel
     tuning: Tuning
@@ -65,6 +70,7 @@ class Scenario:
     output_disturbance: np.ndarray | None = None
     limits: Limits | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    measured_disturbance: np.ndarray | None = None
 
     def __repr__(self) -> str:
         def sig(x: np.ndarray | None, size: int) -> str:
@@ -85,13 +91,20 @@ class Scenario:
                 for name in ("du_min", "du_max", "u_min", "u_max", "y_min", "y_max")
                 if np.any(np.isfinite(getattr(r, name)))
             )
-        model = f"ARXModel(A={self.model.A.tolist()}, B={self.model.B.tolist()})"
-        plant = f"ARXModel(A={self.plant.A.tolist()}, B={self.plant.B.tolist()})"
+        def arx(m: ARXModel) -> str:
+            bv = f", Bv={m.Bv.tolist()}" if getattr(m, "nd", 0) else ""
+            return f"ARXModel(A={m.A.tolist()}, B={m.B.tolist()}{bv})"
+
+        measured = ""
+        if self.measured_disturbance is not None:
+            nd = self.model.nd or self.plant.nd
+            measured = f", measured_disturbance={sig(self.measured_disturbance, nd)}"
         return (
-            f"Scenario(model={model}, tuning={self.tuning}, plant={plant}, steps={self.steps}, "
-            f"reference={sig(self.reference, ny)}, "
+            f"Scenario(model={arx(self.model)}, tuning={self.tuning}, plant={arx(self.plant)}, "
+            f"steps={self.steps}, reference={sig(self.reference, ny)}, "
             f"input_disturbance={sig(self.input_disturbance, nu)}, "
-            f"output_disturbance={sig(self.output_disturbance, ny)}, limits=Limits({lim}))"
+            f"output_disturbance={sig(self.output_disturbance, ny)}{measured}, "
+            f"limits=Limits({lim}))"
         )
 
     def _repr_pretty_(self, printer: Any, cycle: bool) -> None:  # hypothesis / IPython
@@ -103,9 +116,15 @@ class Scenario:
 
     @property
     def signals(self) -> dict[str, Any]:
-        """Keyword arguments for :func:`ofmpc.simulate` and the invariants."""
-        return {
+        """Keyword arguments for :func:`ofmpc.simulate` and the invariants.
+
+        ``measured_disturbance`` is among them only when the scenario has one.
+        """
+        out: dict[str, Any] = {
             "reference": self.reference,
             "input_disturbance": self.input_disturbance,
             "output_disturbance": self.output_disturbance,
         }
+        if self.measured_disturbance is not None:
+            out["measured_disturbance"] = self.measured_disturbance
+        return out

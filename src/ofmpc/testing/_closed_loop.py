@@ -44,6 +44,7 @@ def assert_limits_respected(
     tol: float = 1e-6,
     soft_tol: float = 1e-6,
     allow_fallback: bool = False,
+    measured_disturbance: Any = None,
 ) -> Report:
     """Hard limits always hold in closed loop; soft output limits whenever they can.
 
@@ -61,12 +62,16 @@ def assert_limits_respected(
       ``Report.soft_violations`` counts the accepted violations;
     * unless ``allow_fallback``, no step needed the fallback or recovery path (with limits
       feasible by construction and a healthy backend, every step is solved).
+
+    ``measured_disturbance`` (as for :func:`ofmpc.simulate`) drives a plant's disturbance
+    inputs and the controller's ``v``; the predictions checked then include it.
     """
     if mpc.limits is None:
         raise ValueError("assert_limits_respected: the controller has no limits")
     lim: ResolvedLimits = mpc.limits.resolve(mpc.nu, mpc.ny)
     plant = mpc.model if plant is None else plant
-    sig = _signals(reference, input_disturbance, output_disturbance, noise=noise, seed=seed)
+    sig = _signals(reference, input_disturbance, output_disturbance, measured_disturbance,
+                   noise=noise, seed=seed)
     traj, recs = run(mpc, plant, steps, **sig)
     report = Report(steps=len(recs), trajectory=traj)
     for r in recs:
@@ -145,6 +150,7 @@ def assert_offset_free(
     steps: int | None = None,
     tail: int | None = None,
     tol: float = 1e-6,
+    measured_disturbance: Any = None,
 ) -> Report:
     """Zero steady-state error under constant disturbances and model mismatch.
 
@@ -154,7 +160,9 @@ def assert_offset_free(
     ``tol * max(1, |w|, |d_in|, |d_out|)``.  ``steps`` defaults to the last change of the
     signals (given as per-sample arrays) plus what the unconstrained closed loop needs to
     settle by ten decades (from its spectral radius, ARX plants; 600 samples otherwise),
-    twice that with limits.
+    twice that with limits.  A ``measured_disturbance`` (as for :func:`ofmpc.simulate`:
+    the plant's disturbance inputs, and ``v`` for a controller whose model has ``Bv``)
+    must be constant over the tail as well; its steps count as changes of the signals.
 
     Raises ``ValueError`` when the limits do not allow the steady state (no input within
     the amplitude limits reaches the reference, or the reference is outside the soft output
@@ -162,11 +170,13 @@ def assert_offset_free(
     """
     plant = mpc.model if plant is None else plant
     tail = max(10, mpc.N) if tail is None else tail
+    nd = _disturbance_channels(mpc, plant, measured_disturbance)
     if steps is None:
         start = max(
             _last_change(reference, mpc.ny),
             _last_change(input_disturbance, mpc.nu),
             _last_change(output_disturbance, mpc.ny),
+            _last_change(measured_disturbance, nd),
         )
         steps = start + _settling_steps(mpc, plant) + tail
     dt = float(mpc.model.dt)
@@ -174,15 +184,17 @@ def assert_offset_free(
     w = _final(reference, t_end, dt, mpc.ny)
     d_in = _final(input_disturbance, t_end, dt, mpc.nu)
     d_out = _final(output_disturbance, t_end, dt, mpc.ny)
-    if mpc.limits is not None and not steady_state_allowed(mpc, plant, w, d_in, d_out):
+    v = _final(measured_disturbance, t_end, dt, nd)
+    if mpc.limits is not None and not steady_state_allowed(
+        mpc, plant, w, d_in, d_out, measured_disturbance=v if nd else None
+    ):
         raise ValueError(
             f"assert_offset_free: the limits do not allow the steady state for w = {w}, "
-            f"d_in = {d_in}, d_out = {d_out}; offset-free tracking is not claimed"
+            f"d_in = {d_in}, d_out = {d_out}, v = {v}; offset-free tracking is not claimed"
         )
-    traj, recs = run(
-        mpc, plant, steps, **_signals(reference, input_disturbance, output_disturbance)
-    )
-    scale = max(1.0, float(np.max(np.abs(np.concatenate([w, d_in, d_out])))))
+    sig = _signals(reference, input_disturbance, output_disturbance, measured_disturbance)
+    traj, recs = run(mpc, plant, steps, **sig)
+    scale = max(1.0, float(np.max(np.abs(np.concatenate([w, d_in, d_out, v])))))
     e = traj.e[-tail:]
     worst = float(np.max(np.abs(e)))
     if not worst <= tol * scale:
@@ -191,7 +203,8 @@ def assert_offset_free(
             f"offset-free tracking failed ({mpc.form}, N={mpc.N}, Nu={mpc.Nu}, No={mpc.No}): "
             f"|w - y| = {worst:.3g} > {tol * scale:.3g} over the last {tail} of {steps} "
             f"samples (output {c}, step {steps - tail + k}).\nw = {_fmt(w)}, d_in = "
-            f"{_fmt(d_in)}, d_out = {_fmt(d_out)}\nfinal y = {_fmt(traj.y_true[-1])}, final u = "
+            f"{_fmt(d_in)}, d_out = {_fmt(d_out)}, v = {_fmt(v)}\nfinal y = "
+            f"{_fmt(traj.y_true[-1])}, final u = "
             f"{_fmt(traj.u[-1])}, final du = {_fmt(traj.du[-1])}\npaths in the tail: "
             f"{sorted(set(traj.path[-tail:].tolist()))}"
         )
@@ -201,6 +214,15 @@ def assert_offset_free(
         fallback_steps=sum(r.info.path in _BAD_PATHS for r in recs),
         max_plan_error=worst,
     )
+
+
+def _disturbance_channels(mpc: Any, plant: Any, value: Any) -> int:
+    """The plant's measured-disturbance inputs (its inputs beyond ``u``; 0 without ``v``)."""
+    if value is None:
+        return 0
+    from ..plants import as_plant
+
+    return max(as_plant(plant, float(mpc.model.dt)).nu - mpc.nu, 0)
 
 
 def _settling_steps(mpc: Any, plant: Any) -> int:
@@ -229,6 +251,7 @@ def assert_incremental_bookkeeping(
     output_disturbance: Any = None,
     noise: Any = None,
     seed: int | None = 0,
+    measured_disturbance: Any = None,
 ) -> Report:
     """``u_k = u_{k-1} + du_k`` exactly (eq. (32)) and the increments sum to ``u``.
 
@@ -236,11 +259,13 @@ def assert_incremental_bookkeeping(
     input plus the reported ``du_k``; ``du_k`` is the plan's first move; the controller's
     ``u_prev`` after each step is exactly the applied input; and over the whole run
     ``u_T - u_0`` equals the sum of the increments up to the rounding of ``T`` additions.
+    ``measured_disturbance`` is as for :func:`assert_offset_free`.
     """
     if mpc.form != "incremental":
         raise ValueError("assert_incremental_bookkeeping: the controller is not incremental")
     plant = mpc.model if plant is None else plant
-    sig = _signals(reference, input_disturbance, output_disturbance, noise=noise, seed=seed)
+    sig = _signals(reference, input_disturbance, output_disturbance, measured_disturbance,
+                   noise=noise, seed=seed)
     traj, recs = run(mpc, plant, steps, **sig)
     applied = recs[0].u_prev
     for r in recs:

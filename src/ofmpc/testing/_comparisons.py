@@ -142,6 +142,7 @@ def assert_unconstrained_equivalence(
     inactive_limits: bool = True,
     tolerances: Mapping[str, Tolerance] | None = None,
     allow_fallback: bool | Collection[str] = False,
+    measured_disturbance: Any = None,
 ) -> Report:
     """Every QP backend's plan equals the QR plan (eq. (31)) when no limit is active.
 
@@ -155,11 +156,14 @@ def assert_unconstrained_equivalence(
     <ofmpc.testing.tolerances>`.  Every step must be solved; with ``allow_fallback`` the
     steps a backend failed (fallback path) are skipped and counted in
     ``Report.fallback_steps`` instead (``True`` for every backend, or a collection of
-    backend names; the same holds for the other comparisons).
+    backend names; the same holds for the other comparisons).  A
+    ``measured_disturbance`` (as for :func:`ofmpc.simulate`) drives the run, and the
+    replays are fed the same ``v`` (the same holds for the other comparisons).
     """
     qr = rebuild(mpc, solver="qr", limits=None)
     plant = mpc.model if plant is None else plant
-    traj, ref = run(qr, plant, steps, **_signals(reference, input_disturbance, output_disturbance))
+    sig = _signals(reference, input_disturbance, output_disturbance, measured_disturbance)
+    traj, ref = run(qr, plant, steps, **sig)
     limits = _inactive_limits(mpc, ref) if inactive_limits else None
     report = Report(trajectory=traj, active_steps=0)
     for solver in each(solvers):
@@ -193,6 +197,7 @@ def assert_backends_agree(
     output_disturbance: Any = None,
     tolerances: Mapping[str, Tolerance] | None = None,
     allow_fallback: bool | Collection[str] = False,
+    measured_disturbance: Any = None,
 ) -> Report:
     """All backends give the same plan and objective with the limits active.
 
@@ -208,7 +213,8 @@ def assert_backends_agree(
     plant = mpc.model if plant is None else plant
     first = rebuild(mpc, solver=solvers[0], fast_path=False)
     traj, ref = run(
-        first, plant, steps, **_signals(reference, input_disturbance, output_disturbance)
+        first, plant, steps,
+        **_signals(reference, input_disturbance, output_disturbance, measured_disturbance)
     )
     label0 = solver_label(solvers[0])
     may0 = _may_fall_back(allow_fallback, label0)
@@ -236,6 +242,7 @@ def assert_warm_start_invariant(
     output_disturbance: Any = None,
     tolerances: Mapping[str, Tolerance] | None = None,
     allow_fallback: bool | Collection[str] = False,
+    measured_disturbance: Any = None,
 ) -> Report:
     """Warm starting the QP backend does not change the answer.
 
@@ -249,7 +256,8 @@ def assert_warm_start_invariant(
     plant = mpc.model if plant is None else plant
     warm = rebuild(mpc, fast_path=False, warm_start=True)
     traj, ref = run(
-        warm, plant, steps, **_signals(reference, input_disturbance, output_disturbance)
+        warm, plant, steps,
+        **_signals(reference, input_disturbance, output_disturbance, measured_disturbance)
     )
     cold = rebuild(mpc, fast_path=False, warm_start=False)
     got = replay(cold, ref)

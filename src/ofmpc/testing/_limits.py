@@ -207,6 +207,22 @@ def _dc_gain(plant: Any) -> np.ndarray | None:
     return None
 
 
+def _gains(plant: Any, nu: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The plant's steady-state gains of ``u`` and of its measured disturbance ``v``.
+
+    An ARX model's ``dcgain`` and ``disturbance_dcgain``; a system with more than ``nu``
+    inputs has its disturbance inputs last (as :func:`ofmpc.simulate` by default).
+    """
+    K = _dc_gain(plant)
+    if K is None:
+        return None, None
+    if callable(getattr(plant, "disturbance_dcgain", None)) and getattr(plant, "nd", None):
+        return K, np.atleast_2d(np.asarray(plant.disturbance_dcgain(), dtype=float))
+    if K.shape[1] > nu:
+        return K[:, :nu], K[:, nu:]
+    return K, None
+
+
 def steady_state_allowed(
     mpc: Any,
     plant: Any,
@@ -214,12 +230,16 @@ def steady_state_allowed(
     input_disturbance: Any = 0.0,
     output_disturbance: Any = 0.0,
     margin: float = 1e-6,
+    *,
+    measured_disturbance: Any = None,
 ) -> bool:
     """Whether the controller's limits allow the steady state of ``plant`` at ``w``.
 
-    Some input ``u`` with ``K_p (u + d_in) + d_out = w`` must lie within the amplitude
-    limits (by ``margin``), and ``w`` within the soft output limits.  ``True`` without
-    limits; for a plant whose gain is unknown only the output limits are checked.
+    Some input ``u`` with ``K_p (u + d_in) + K_v v + d_out = w`` must lie within the
+    amplitude limits (by ``margin``), and ``w`` within the soft output limits.  ``K_v v``
+    is the steady effect of a constant measured disturbance ``v`` (``None``: zero) on a
+    plant with disturbance inputs.  ``True`` without limits; for a plant whose gain is
+    unknown only the output limits are checked.
     """
     if mpc.limits is None:
         return True
@@ -230,9 +250,12 @@ def steady_state_allowed(
     d_out = np.broadcast_to(np.asarray(output_disturbance, dtype=float), (ny,))
     if np.any(w < lim.y_min) or np.any(w > lim.y_max):
         return False
-    K = _dc_gain(plant)
+    K, Kv = _gains(plant, nu)
     if K is None:
         return True
+    if Kv is not None and measured_disturbance is not None:
+        v = np.broadcast_to(np.asarray(measured_disturbance, dtype=float), (Kv.shape[1],))
+        d_out = d_out + Kv @ v
     lo = np.where(np.isfinite(lim.u_min), lim.u_min + margin, -np.inf)
     hi = np.where(np.isfinite(lim.u_max), lim.u_max - margin, np.inf)
     if np.any(lo > hi):

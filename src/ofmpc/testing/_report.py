@@ -57,11 +57,15 @@ def step_data(r: StepRecord) -> str:
     return f"y_k = {fmt(r.y)}, w = {fmt(np.asarray(r.w, dtype=float))}, u_(k-1) = {fmt(r.u_prev)}"
 
 
-def signals(reference: Any, input_disturbance: Any, output_disturbance: Any, **extra: Any):
-    """Keyword arguments for :func:`ofmpc.simulate`."""
-    return {
+def signals(reference: Any, input_disturbance: Any, output_disturbance: Any,
+            measured_disturbance: Any = None, **extra: Any) -> dict[str, Any]:
+    """Keyword arguments for :func:`ofmpc.simulate` (the measured disturbance if given)."""
+    out = {
         "reference": reference,
         "input_disturbance": input_disturbance,
         "output_disturbance": output_disturbance,
         **extra,
     }
+    if measured_disturbance is not None:
+        out["measured_disturbance"] = measured_disturbance
+    return out

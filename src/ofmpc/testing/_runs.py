@@ -59,7 +59,11 @@ def solver_label(solver: Any) -> str:
 
 @dataclass
 class StepRecord:
-    """One recorded control step: the input before it, the applied input, what it did."""
+    """One recorded control step: the input before it, the applied input, what it did.
+
+    ``v`` and ``v_preview`` are the measured disturbance and its preview the step was
+    given (``None``: none), so that a replay feeds them again.
+    """
 
     k: int
     u_prev: np.ndarray
@@ -67,6 +71,14 @@ class StepRecord:
     y: np.ndarray
     w: Any
     info: StepInfo
+    v: np.ndarray | None = None
+    v_preview: np.ndarray | None = None
+
+    @property
+    def disturbance(self) -> dict[str, Any]:
+        """``v``/``v_preview`` as keywords of ``step`` (empty without them)."""
+        out = {"v": self.v, "v_preview": self.v_preview}
+        return {key: value for key, value in out.items() if value is not None}
 
 
 class Recorder:
@@ -92,14 +104,21 @@ class Recorder:
         y_arr = np.array(y, dtype=float, ndmin=1)
         info = self.mpc.last
         assert info is not None  # set by every step
+        v, v_preview = (kwargs.get(key) for key in ("v", "v_preview"))
         self.records.append(
-            StepRecord(len(self.records), u_prev, np.array(u, copy=True), y_arr, w, info)
+            StepRecord(len(self.records), u_prev, np.array(u, copy=True), y_arr, w, info,
+                       None if v is None else np.array(v, dtype=float, copy=True),
+                       None if v_preview is None else np.array(v_preview, dtype=float))
         )
         return u
 
 
 def run(mpc: MPC, plant: Any, steps: int, **signals: Any) -> tuple[Trajectory, list[StepRecord]]:
-    """``ofmpc.simulate`` with every step recorded."""
+    """``ofmpc.simulate`` with every step recorded.
+
+    ``signals`` go to :func:`~ofmpc.simulate` (a ``measured_disturbance`` drives the
+    plant's disturbance inputs and, for a model with ``Bv``, the controller's ``v``).
+    """
     rec = Recorder(mpc)
     traj = simulate(rec, plant, steps, hold_last=True, **signals)
     return traj, rec.records
@@ -108,16 +127,17 @@ def run(mpc: MPC, plant: Any, steps: int, **signals: Any) -> tuple[Trajectory, l
 def replay(mpc: MPC, records: Sequence[StepRecord]) -> list[StepRecord]:
     """Feed ``mpc`` the measurements and references of ``records``.
 
-    The recorded controller's inputs are passed as ``u_applied``, so every step sees
-    exactly the same data.
+    The recorded controller's inputs are passed as ``u_applied`` (and the recorded
+    measured disturbance as ``v``/``v_preview``), so every step sees exactly the same data.
     """
     mpc.reset(u=records[0].u_prev if records else None)
     out: list[StepRecord] = []
     for r in records:
-        u = mpc.step(r.y, r.w, u_applied=r.u_prev if r.k else None)
+        u = mpc.step(r.y, r.w, u_applied=r.u_prev if r.k else None, **r.disturbance)
         info = mpc.last
         assert info is not None  # set by every step
-        out.append(StepRecord(r.k, r.u_prev, np.array(u, copy=True), r.y, r.w, info))
+        out.append(StepRecord(r.k, r.u_prev, np.array(u, copy=True), r.y, r.w, info,
+                              r.v, r.v_preview))
     return out
 
 

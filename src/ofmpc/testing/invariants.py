@@ -108,10 +108,16 @@ def assert_predictor_consistent(
 # -- comparisons of controllers -------------------------------------------------------------
 
 
-def _default_bad_steps(ny: int, nu: int) -> list[dict[str, Any]]:
+def _default_bad_steps(ny: int, nu: int, nd: int = 0) -> list[dict[str, Any]]:
     nan_y, inf_w, nan_u = np.zeros(ny), np.zeros(ny), np.zeros(nu)
     nan_y[-1], inf_w[0], nan_u[0] = np.nan, np.inf, np.nan
-    return [
+    bad_v: list[dict[str, Any]] = []
+    if nd:  # a model with measured disturbances: bad v and v_preview too
+        nan_v, inf_p = np.zeros(nd), np.zeros((3, nd))
+        nan_v[-1], inf_p[1, 0] = np.nan, np.inf
+        bad_v = [{"v": nan_v}, {"v": np.zeros(nd + 1)}, {"v": "not a number"},
+                 {"v_preview": inf_p}, {"v_preview": np.zeros((2, nd + 1))}]
+    return bad_v + [
         {"y": nan_y},
         {"y": np.full(ny, -np.inf)},
         {"y": np.zeros(ny + 1)},
@@ -148,26 +154,32 @@ def assert_rejected_step_leaves_state(
     y: Any,
     w: Any,
     bad_steps: Sequence[Mapping[str, Any]] | None = None,
+    *,
+    v: Any = None,
 ) -> Report:
     """A rejected ``step`` leaves the controller exactly as it was.
 
-    Each entry of ``bad_steps`` replaces some of ``y``, ``w``, ``u_applied`` of a valid step
-    (default: NaN, infinite, wrongly shaped and non-numeric values of each).  Every such
+    Each entry of ``bad_steps`` replaces some of ``y``, ``w``, ``u_applied`` (and ``v``,
+    ``v_preview``) of a valid step (default: NaN, infinite, wrongly shaped and non-numeric
+    values of each; of ``v`` and ``v_preview`` too when the controller's model has measured
+    disturbances).  ``v`` is the valid step's measured disturbance, if any.  Every such
     call must raise :class:`~ofmpc.exceptions.MeasurementError` and leave ``state()``,
     ``last`` and ``u_prev`` unchanged; afterwards the valid step ``(y, w)`` must give the
     same input as a twin that never saw the bad calls (the same configuration, restored from
     ``state()`` before them).
     """
-    bad_steps = _default_bad_steps(mpc.ny, mpc.nu) if bad_steps is None else bad_steps
+    nd = int(getattr(getattr(mpc, "predictor", None), "nd", 0) or 0)
+    bad_steps = _default_bad_steps(mpc.ny, mpc.nu, nd) if bad_steps is None else bad_steps
+    good = {} if v is None else {"v": v}
     # a twin from the public state, not copy.deepcopy: native solver objects either refuse
     # to be copied or (ProxSuite) copy into one that fails every solve
     twin = rebuild(mpc)
     twin.restore(mpc.state())
     for bad in bad_steps:
-        call = {"y": y, "w": w, "u_applied": None, **bad}
+        call = {"y": y, "w": w, "u_applied": None, **good, **bad}
         before = _snapshot(mpc)
         try:
-            mpc.step(call["y"], call["w"], u_applied=call["u_applied"])
+            mpc.step(**call)
         except MeasurementError:
             pass
         except Exception as exc:
@@ -185,7 +197,7 @@ def assert_rejected_step_leaves_state(
                 f"rejected step with {dict(bad)!r} changed the controller state: "
                 + "; ".join(changed)
             )
-    u, u_twin = mpc.step(y, w), twin.step(y, w)
+    u, u_twin = mpc.step(y, w, **good), twin.step(y, w, **good)
     tol = tolerance_for(mpc.last.backend or "qr")
     scale = float(np.max(np.abs(u_twin), initial=0.0))
     err = float(np.max(np.abs(np.asarray(u) - np.asarray(u_twin)), initial=0.0))

@@ -26,6 +26,7 @@ from ..controller import MPC
 from ..limits import Limits
 from ..models import ARXModel
 from ._cases import Horizons, Scenario, Tuning, Weights
+from ._disturbed import measured_steps, output_effects
 from .analysis import closed_loop_radius, steady_state_input
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
     "input_sequences",
     "limit_sets",
     "measured_disturbance_models",
+    "measured_steps",
     "mismatched_plants",
     "noise_filters",
     "references",
@@ -373,7 +375,8 @@ def mismatched_plants(
     (``|p| <= max_pole_shift``, the plant staying stable by ``plant_margin``).  When the
     closed loop of the unconstrained law with that plant has a spectral radius above
     ``max_radius`` the perturbation is halved (four times, then the nominal model, which
-    the tuning must stabilise).
+    the tuning must stabilise).  A model with measured disturbances gives a plant with
+    ``Bv (1 + e_v)`` (``|e_v| <= max_gain_error``, one scalar: a feedforward gain error).
     """
     model, nu = mpc.model, mpc.nu
     direction = draw(_array((nu, nu), -1.0, 1.0))
@@ -385,9 +388,12 @@ def mismatched_plants(
     if biggest > 0:
         p = min(p, (1.0 - plant_margin) / biggest - 1.0)
     lags = np.arange(1, model.n + 1)[:, None, None]
+    e_v = draw(_floats(-max_gain_error, max_gain_error)) if model.nd else 0.0
     for t in (1.0, 0.5, 0.25, 0.125, 0.0625, 0.0):
         rho = 1.0 + t * p
-        plant = ARXModel(A=model.A * rho**lags, B=model.B @ (np.eye(nu) + t * E), dt=model.dt)
+        bv = {"Bv": model.Bv * (1.0 + t * e_v)} if model.nd else {}
+        plant = ARXModel(A=model.A * rho**lags, B=model.B @ (np.eye(nu) + t * E), dt=model.dt,
+                         **bv)
         radius = closed_loop_radius(mpc, plant)
         if radius <= max_radius:
             note(f"plant: ||E|| = {t * size:.4f}, pole scale {rho:.4f}, closed loop {radius:.4f}")
@@ -523,6 +529,7 @@ def scenarios(
     settle: float | None = None,
     noise_filter: bool = False,
     blocked: bool = False,
+    measured_disturbances: bool = False,
 ) -> Scenario:
     """Closed-loop set-ups: model, tuning, plant, reference, disturbances and limits.
 
@@ -530,10 +537,15 @@ def scenarios(
     given ``kinds`` that allow every steady state the run passes through (and the start).
     ``settle`` is passed to :func:`tunings`. ``constant_signals`` draws constants instead of
     piecewise-constant signals; ``noise_filter`` gives the model a noise filter ``T``;
-    ``blocked`` draws move blocking (:func:`blocked_horizons`).
+    ``blocked`` draws move blocking (:func:`blocked_horizons`).  ``disturbed`` is about
+    the *unmeasured* disturbances; ``measured_disturbances`` draws a model with ``Bv``
+    (:func:`measured_disturbance_models`, one or two), a plant with the same disturbance
+    inputs and a measured disturbance that steps during the run (:func:`measured_steps`,
+    in ``Scenario.measured_disturbance``: fed to the plant and to ``step(..., v=)``).
     """
-    model = draw(arx_models(ny=ny, nu=nu, max_order=max_order, max_delay=max_delay,
-                            noise_filter=noise_filter))
+    kw: dict[str, Any] = dict(ny=ny, nu=nu, max_order=max_order, max_delay=max_delay,
+                              noise_filter=noise_filter)
+    model = draw(measured_disturbance_models(**kw) if measured_disturbances else arx_models(**kw))
     tuning = draw(tunings(model, form=form, max_radius=max_radius, settle=settle,
                           blocked=blocked))
     plant = draw(mismatched_plants(tuning.mpc(model), max_radius=max_radius)) if mismatch else model
@@ -541,17 +553,19 @@ def scenarios(
     ref = draw(references(model.ny, sig_steps))
     d_in = draw(disturbances(model.nu, sig_steps)) if disturbed else None
     d_out = draw(disturbances(model.ny, sig_steps)) if disturbed else None
+    v = draw(measured_steps(model.nd, steps)) if measured_disturbances else None
     lim = None
     if limits:
         # every (reference, disturbance) combination the run can rest at, for the plant
         u_need = [
-            steady_state_input(plant, w, a, b)
+            steady_state_input(plant, w, a, b + c)
             for w in _levels(ref, model.ny)
             for a in _levels(d_in, model.nu)
             for b in _levels(d_out, model.ny)
+            for c in output_effects(plant, v)
         ]
         y_need = np.vstack([_levels(ref, model.ny), _levels(d_out, model.ny)])
         lim = draw(
             limit_sets(model.nu, model.ny, kinds=limits, u_inside=np.array(u_need), y_inside=y_need)
         )
-    return Scenario(model, tuning, plant, steps, ref, d_in, d_out, lim)
+    return Scenario(model, tuning, plant, steps, ref, d_in, d_out, lim, measured_disturbance=v)

@@ -1,0 +1,167 @@
+"""The existing invariants over models with measured disturbances (``Bv``, issue 12).
+
+The scenarios are those of test_closed_loop_properties.py and test_limit_properties.py
+with ``measured_disturbances=True``: a model with one or two measured disturbances, a
+plant with the same disturbance inputs (its ``Bv`` off by a gain error under mismatch),
+and a measured disturbance that steps during the run, driving the plant and given to the
+controller as ``v`` (feedforward).  The first tests check that the harness really does
+that (so that the properties below are about a moving ``v``, not one held at zero).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import event, given
+from hypothesis import strategies as st
+
+from ofmpc import MPC, simulate
+from ofmpc.testing import invariants as inv
+from ofmpc.testing import strategies as sts
+from ofmpc.testing._runs import rebuild, replay, run
+from ofmpc.testing.analysis import closed_loop_radius
+
+from .conftest import FALLS_BACK, NATIVE_QP, QP_SOLVERS, WARM_STARTED, examples, needs_qp, solver
+
+native = st.sampled_from(NATIVE_QP or ["none"])
+ALL_LIMITS = ("du", "u", "y")
+MEASURED = {"measured_disturbances": True}
+
+
+# -- the harness drives v ----------------------------------------------------------------------
+@examples(10)
+@given(sts.scenarios(**MEASURED))
+def test_scenarios_draw_a_measured_disturbance_that_moves(s):
+    nd = s.model.nd
+    assert nd >= 1 and s.plant.nd == nd
+    v = s.measured_disturbance
+    assert v.shape == (s.steps, nd)
+    assert np.all(v[0] == 0.0)  # from rest
+    moved = v[np.any(v != 0.0, axis=1)]
+    assert moved.size and np.all(np.abs(moved) >= 0.2)  # every level really moves
+    assert s.signals["measured_disturbance"] is v
+
+
+@examples(10)
+@given(sts.scenarios(**MEASURED))
+def test_runs_feed_v_and_replays_repeat_it(s):
+    """Every step gets ``v_k``; a replay with it repeats the run, one without it does not."""
+    mpc = s.mpc()
+    traj, recs = run(mpc, s.plant, s.steps, **s.signals)
+    got = np.array([r.v for r in recs])
+    np.testing.assert_array_equal(got, s.measured_disturbance)
+    np.testing.assert_array_equal(traj.measured_disturbance, s.measured_disturbance)
+    again = replay(rebuild(mpc), recs)
+    np.testing.assert_array_equal([r.u for r in again], [r.u for r in recs])
+    blind = [type(r)(r.k, r.u_prev, r.u, r.y, r.w, r.info) for r in recs]  # v dropped
+    ignored = replay(rebuild(mpc), blind)
+    assert not np.allclose([r.u for r in ignored], [r.u for r in recs], rtol=0, atol=1e-9)
+
+
+@examples(10)
+@given(sts.scenarios(**MEASURED))
+def test_the_stability_precondition_reads_the_feedback_only(s):
+    """``closed_loop_radius`` of a controller with ``Bv`` is that of its feedback part.
+
+    v is an exogenous input: the loop's dynamics are those of the same controller and
+    plant without ``Bv`` (computed by another route: the probed law, not ``law_matrices``).
+    """
+    mpc = s.mpc()
+    plain = MPC(s.model.without_disturbances(), **s.tuning.kwargs)
+    rho = closed_loop_radius(mpc, s.plant)
+    assert rho < 1.0
+    assert abs(rho - closed_loop_radius(plain, s.plant.without_disturbances())) < 1e-7
+
+
+# -- closed loop without limits ------------------------------------------------------------------
+@examples(15)
+@given(sts.scenarios(**MEASURED))
+def test_offset_free_with_measured_disturbances(s):
+    report = inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+    ran, v = report.trajectory.measured_disturbance, s.measured_disturbance
+    k = min(len(ran), len(v))  # the run may be shorter or longer (the last v held)
+    np.testing.assert_array_equal(ran[:k], v[:k])
+    np.testing.assert_array_equal(ran[k:], np.broadcast_to(v[-1], ran[k:].shape))
+
+
+@examples(6)
+@given(sts.scenarios(ny=2, nu=3, max_order=2, constant_signals=True, **MEASURED))
+def test_offset_free_over_actuated_with_measured_disturbances(s):
+    inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+
+
+@examples(6)
+@given(sts.scenarios(noise_filter=True, max_delay=1, max_order=2, **MEASURED))
+def test_offset_free_with_measured_disturbances_a_noise_filter_and_dead_time(s):
+    inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+
+
+@examples(5)
+@given(sts.scenarios(blocked=True, **MEASURED))
+def test_offset_free_with_measured_disturbances_and_move_blocking(s):
+    inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+
+
+@examples(6)
+@given(sts.scenarios(steps=300, **MEASURED), st.integers(0, 2**16))
+def test_incremental_bookkeeping_with_measured_disturbances(s, seed):
+    inv.assert_incremental_bookkeeping(s.mpc(), s.plant, 300, noise=0.01, seed=seed, **s.signals)
+
+
+@examples(8)
+@given(sts.scenarios(steps=20, **MEASURED), st.integers(0, 15))
+def test_rejected_steps_leave_a_disturbed_controller_unchanged(s, k):
+    mpc = s.mpc()
+    traj = simulate(mpc, s.plant, k + 1, reset=True, **s.signals)
+    report = inv.assert_rejected_step_leaves_state(mpc, traj.y[-1], traj.w[-1],
+                                                   v=traj.measured_disturbance[-1])
+    assert report.steps == 8 + 5 + 1  # the bad v and v_preview were tried as well
+
+
+# -- with limits ---------------------------------------------------------------------------------
+@needs_qp
+@examples(8)
+@given(sts.scenarios(limits=ALL_LIMITS, **MEASURED), native)
+def test_limits_hold_with_measured_disturbances(s, backend):
+    report = inv.assert_limits_respected(s.mpc(solver=solver(backend)), s.plant, s.steps,
+                                         allow_fallback=backend in FALLS_BACK, **s.signals)
+    event(f"limits active: {'yes' if report.active_steps else 'no'}")
+
+
+@needs_qp
+@examples(5)
+@given(sts.scenarios(limits=("du", "u"), form="positional", mismatch=False, **MEASURED), native)
+def test_limits_hold_positional_with_measured_disturbances(s, backend):
+    inv.assert_limits_respected(s.mpc(solver=solver(backend)), s.plant, s.steps,
+                                allow_fallback=backend in FALLS_BACK, **s.signals)
+
+
+@needs_qp
+@examples(6)
+@given(sts.scenarios(limits=("du", "u"), settle=0.2, **MEASURED), native)
+def test_offset_free_with_limits_and_measured_disturbances(s, backend):
+    inv.assert_offset_free(s.mpc(solver=solver(backend)), s.plant, **s.signals)
+
+
+@needs_qp
+@examples(4)
+@given(sts.scenarios(steps=40, **MEASURED))
+def test_unconstrained_equivalence_with_measured_disturbances(s):
+    inv.assert_unconstrained_equivalence(s.mpc(), QP_SOLVERS, s.plant, 40,
+                                         allow_fallback=FALLS_BACK, **s.signals)
+
+
+@needs_qp
+@examples(4)
+@given(sts.scenarios(limits=ALL_LIMITS, steps=40, **MEASURED))
+def test_backends_agree_with_measured_disturbances(s):
+    inv.assert_backends_agree(s.mpc(), QP_SOLVERS, s.plant, 40, allow_fallback=FALLS_BACK,
+                              **s.signals)
+
+
+@needs_qp
+@examples(4)
+@given(sts.scenarios(limits=ALL_LIMITS, steps=40, **MEASURED),
+       st.sampled_from(WARM_STARTED or ["none"]))
+def test_warm_start_does_not_change_the_answer_with_measured_disturbances(s, backend):
+    inv.assert_warm_start_invariant(s.mpc(solver=solver(backend)), s.plant, 40,
+                                    allow_fallback=FALLS_BACK, **s.signals)
