@@ -165,3 +165,25 @@ def test_backends_agree_with_measured_disturbances(s):
 def test_warm_start_does_not_change_the_answer_with_measured_disturbances(s, backend):
     inv.assert_warm_start_invariant(s.mpc(solver=solver(backend)), s.plant, 40,
                                     allow_fallback=FALLS_BACK, **s.signals)
+
+
+# -- the steady state a measured disturbance needs -----------------------------------------------
+@needs_qp
+def test_steady_state_allowed_counts_the_measured_disturbance():
+    """Plant gain 2 from u, -1 from v; |u| <= 1: at w = 0, v = 1 needs u = 0.5, v = 3 u = 1.5."""
+    import control
+
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing import steady_state_allowed
+
+    model = ARXModel(a=[-0.5], b=[1.0], bv=[-0.5], dt=1.0)  # gains 1 / 0.5 = 2 and -1
+    mpc = MPC(model, N=5, limits=Limits(u_min=-1.0, u_max=1.0), solver=NATIVE_QP[0])
+    assert steady_state_allowed(mpc, model, 0.0, measured_disturbance=1.0)
+    assert not steady_state_allowed(mpc, model, 0.0, measured_disturbance=3.0)
+    assert steady_state_allowed(mpc, model, 0.0)  # v = 0 (not given)
+    assert steady_state_allowed(mpc, model, 1.0, measured_disturbance=-1.0)  # u = 0
+    assert not steady_state_allowed(mpc, model, 1.0, measured_disturbance=1.0)  # u = 1: margin
+    # a python-control plant with the disturbance as its last input: the same gains
+    sys = control.tf([[[2.0], [-1.0]]], [[[1.0, 0.0], [1.0, 0.0]]], dt=1.0)
+    assert steady_state_allowed(mpc, sys, 0.0, measured_disturbance=1.0)
+    assert not steady_state_allowed(mpc, sys, 0.0, measured_disturbance=3.0)
