@@ -34,101 +34,43 @@ noisy plant it drifts (see :mod:`ofmpc.identification`), and the stability check
 then what keeps most drifted estimates out (in the paper's example, 10 minutes at rest
 with noise 1e-4 or 1e-3 adopted 5 or 3 models, none worse than eq. (34) on the next
 set-point step).  Set ``adapting = False`` to freeze the estimator.
+
+Measured disturbances and the noise filter: the estimator identifies ``A`` and ``B``
+only.  An initial model with measured disturbances (``Bv``) keeps its ``Bv`` in every
+identified model (known, not identified; its effect ``sum Bv_i Delta v_{k-i}`` is taken
+off the regression, so a moving ``v`` does not bias ``A`` and ``B``), and
+``step(..., v=)`` goes to the inner controller.  Without such a model (no model: the
+identification phase, whose models have no ``Bv``) a ``v`` is refused.  A noise filter
+``T`` (the ``T=`` of the inner :class:`~ofmpc.MPC`, or the initial model's own ``T``)
+is kept by every controller rebuilt.
 """
 
 from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
 
 from . import blocking
+from ._adaptive_parts import (
+    AdaptiveStepInfo,
+    Excitation,
+    _ExcitationStep,
+    _padded,
+    _probe_model,
+    relative_change,
+    step_response,
+)
 from ._validation import as_float_array, from_control_hint, is_control_system, positive_int
 from .controller import MPC, StepInfo
+from .disturbance import disturbance_signal, preview_signal
 from .exceptions import ConfigurationError, MeasurementError
 from .identification import RLSEstimator, prbs
 from .models import ARXModel, _pad
-from .solvers import Status
 
-
-@dataclass(frozen=True)
-class Excitation:
-    """The identification phase of an :class:`AdaptiveMPC` started without a model.
-
-    Attributes
-    ----------
-    steps
-        Length of the phase in samples (control starts at the first acceptable estimate
-        after it; the excitation continues until then).
-    amplitude
-        PRBS amplitude, scalar or per input: the input is ``u_hold +- amplitude``.
-    clock
-        Samples per PRBS bit (1 excites up to the Nyquist frequency; larger values move
-        the energy to lower frequencies, e.g. about the plant's bandwidth).
-    degree, seed
-        Register length (period ``2**degree - 1`` bits) and start of the PRBS.
-    """
-
-    steps: int = 300
-    amplitude: Any = 0.1
-    clock: int = 1
-    degree: int = 9
-    seed: int = 1
-
-
-class AdaptiveStepInfo:
-    """:class:`~ofmpc.StepInfo` plus what the adaptation did (``AdaptiveMPC.last``).
-
-    Every attribute of the underlying step (``u``, ``du``, ``plan``, ``path``, ``status``,
-    ``y_pred``, ``cost``, ...) reads through.  ``path`` is ``"identification"`` during the
-    identification phase (the input is the excitation; ``plan`` is zero and ``y_pred``
-    NaN).  ``model_version`` counts the models adopted (0: the initial or first identified
-    model); ``rebuilt`` is True on a step whose plan already used a newly adopted model;
-    ``model_change`` is the change metric computed this step (NaN when no check was due).
-    """
-
-    def __init__(self, base: Any, step_time: float, phase: str = "control",
-                 model_version: int = 0, rebuilt: bool = False,
-                 model_change: float = float("nan")) -> None:
-        self._base = base
-        self.step_time = step_time
-        self.phase = phase
-        self.model_version = model_version
-        self.rebuilt = rebuilt
-        self.model_change = model_change
-
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("__"):
-            raise AttributeError(name)
-        return getattr(self._base, name)
-
-    def __repr__(self) -> str:
-        return (f"AdaptiveStepInfo(phase={self.phase!r}, model_version={self.model_version}, "
-                f"rebuilt={self.rebuilt}, base={self._base!r})")
-
-
-@dataclass(frozen=True)
-class _ExcitationStep:
-    """The record of an identification-phase step (no controller has run)."""
-
-    k: int
-    u: np.ndarray
-    du: np.ndarray
-    plan: np.ndarray
-    y_pred: np.ndarray
-    slack: np.ndarray
-    cost: float = float("nan")
-    status: Status = Status.OPTIMAL
-    raw_status: str = "identification: excitation"
-    path: str = "identification"
-    backend: str = ""
-    iterations: int = 0
-    solve_time: float = 0.0
-    step_time: float = 0.0
-    violation: float = 0.0
+__all__ = ["AdaptiveMPC", "AdaptiveStepInfo", "Excitation", "relative_change", "step_response"]
 
 
 class AdaptiveMPC:
@@ -163,7 +105,18 @@ class AdaptiveMPC:
         The :class:`Excitation` of the identification phase (required without a model).
     **mpc_options
         Passed to every :class:`~ofmpc.MPC` built (``form``, ``limits``, ``solver``,
-        ``qp_solver``, ``solver_options``, ``fast_path``, ...).
+        ``qp_solver``, ``solver_options``, ``fast_path``, ``T``, ...).  A noise filter
+        ``T`` -- given here or as the initial model's ``T`` (``T=`` wins) -- is kept by
+        every model adopted.
+
+    Notes
+    -----
+    An initial model with measured disturbances (``Bv``, ``nd > 0``) makes
+    :meth:`step` take ``v=`` (and ``v_preview=``) for the inner controller; every
+    identified model keeps that ``Bv`` (it is not identified) and the estimator removes
+    its effect from the data.  Started without a model, the controller has no measured
+    disturbances: the identification phase and the models it identifies cannot carry
+    ``Bv``, so a ``v`` is refused (:class:`~ofmpc.ConfigurationError` naming ``v``).
     """
 
     def __init__(self, model: ARXModel | None = None, N: int = 10, Nu: Any = None,
@@ -190,6 +143,8 @@ class AdaptiveMPC:
             ny, nu, dt = model.ny, model.nu, model.dt
             order = order or model.n
             model = _padded(model, order)
+            if model.T.size > 1 and mpc_options.get("T") is None:
+                mpc_options["T"] = model.T  # rebuilt controllers keep the model's filter
         if excitation is not None and not isinstance(excitation, Excitation):
             raise ConfigurationError(
                 f"excitation: expected an ofmpc.Excitation, found {excitation!r}"
@@ -212,6 +167,9 @@ class AdaptiveMPC:
         self.N = first.N
         self.mpc: MPC | None = first if model is not None else None
         self.model: ARXModel | None = model
+        # measured disturbances: the initial model's Bv, kept (not identified)
+        self._Bv = None if model is None or not model.nd else model.Bv.copy()
+        self._v_names = None if model is None or not model.nd else model.disturbance_names
         self._limits, self._ns = first.problem.limits, first.problem.ns
         self._response = None if model is None else step_response(model, self.N)
         self.adapting = True  # False freezes the estimate (e.g. at rest on a noisy plant)
@@ -241,6 +199,7 @@ class AdaptiveMPC:
         self._pairs: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.rls.n + 1)
         self._since_check = 0
         self._ident_k = 0
+        self._v_past: np.ndarray | None = None  # rows v_{k-1}, v_{k-2}, ... (Bv models)
         self.k = 0
         self.last: AdaptiveStepInfo | None = None
 
@@ -248,6 +207,11 @@ class AdaptiveMPC:
     def phase(self) -> str:
         """``"identification"`` while the model is being identified, then ``"control"``."""
         return "identification" if self.mpc is None else "control"
+
+    @property
+    def nd(self) -> int:
+        """The number of measured disturbances ``v`` :meth:`step` takes (0: none)."""
+        return 0 if self._Bv is None else int(self._Bv.shape[2])
 
     @property
     def u_prev(self) -> np.ndarray:
@@ -262,15 +226,20 @@ class AdaptiveMPC:
         return len(blocking.resolve(self._mpc_args["Nu"], self.N))  # moves or blocks
 
     # -- the step -------------------------------------------------------------------------
-    def step(self, y: Any, w: Any, *, u_applied: Any = None, time_limit: float | None = None
-             ) -> np.ndarray:
+    def step(self, y: Any, w: Any, *, v: Any = None, v_preview: Any = None,
+             u_applied: Any = None, time_limit: float | None = None) -> np.ndarray:
         """One step: identify from ``(y_k, u_{k-1})``, maybe adopt a new model, control.
 
         Same arguments and errors as :meth:`MPC.step`; a rejected call changes nothing.
+        ``v``/``v_preview`` (the measured disturbance) go to the inner controller; they
+        need an initial model with ``Bv`` (class notes): otherwise -- in particular
+        started without a model, in and after the identification phase -- they raise
+        :class:`~ofmpc.ConfigurationError`.
         """
         t0 = time.perf_counter()
         yk = MPC._signal(y, self.ny, "y")
         ua = None if u_applied is None else MPC._signal(u_applied, self.nu, "u_applied")
+        dist = self._disturbance(v, v_preview)
         if self.mpc is not None:
             self.mpc._reference(w)  # reject a bad reference before anything changes
         else:
@@ -281,7 +250,7 @@ class AdaptiveMPC:
             if not finite_w:
                 raise MeasurementError(f"w: expected finite values, found {w!r}")
         u_prev = self._u_prev if ua is None else ua
-        self.rls.update(yk, u_prev, learn=self.adapting)
+        self.rls.update(yk, u_prev, learn=self.adapting, known=self._known(dist.get("v")))
         if self._pairs:
             self._pairs[-1] = (self._pairs[-1][0], u_prev)
         change, rebuilt = float("nan"), False
@@ -293,7 +262,7 @@ class AdaptiveMPC:
         if self.mpc is None:
             u, base = self._excite(u_prev)
         else:
-            u = self.mpc.step(yk, w, u_applied=ua, time_limit=time_limit)
+            u = self.mpc.step(yk, w, u_applied=ua, time_limit=time_limit, **dist)
             base = cast(StepInfo, self.mpc.last)
         self._pairs.append((yk, u.copy()))
         self._u_prev = u.copy()
@@ -303,6 +272,42 @@ class AdaptiveMPC:
                                      model_version=self.model_version, rebuilt=rebuilt,
                                      model_change=change)
         return u
+
+    def _disturbance(self, v: Any, v_preview: Any) -> dict[str, np.ndarray]:
+        """The validated ``v``/``v_preview`` of a step (nothing is changed)."""
+        if v is None and v_preview is None:
+            return {}
+        if not self.nd:
+            given = "v" if v is not None else "v_preview"
+            raise ConfigurationError(
+                f"{given}: this AdaptiveMPC has no measured disturbances: the identified "
+                f"models (RLS of A and B) cannot carry Bv; give an initial model with "
+                f"bv=/Bv= (kept in every identified model) to use v"
+                + (" (it has no model yet: identification phase)" if self.mpc is None else "")
+            )
+        out = {}
+        if v is not None:
+            out["v"] = disturbance_signal(v, self.nd, "v")
+        if v_preview is not None:
+            out["v_preview"] = preview_signal(v_preview, self.nd, "v_preview")
+        return out
+
+    def _known(self, v: np.ndarray | None) -> np.ndarray | None:
+        """``sum_i Bv_i (v_{k-i} - v_{k-i-1})``: the known part of ``Delta y_k``.
+
+        Shifts ``v_k`` (``None``: the last one held) into the past values afterwards.
+        """
+        if self._Bv is None:
+            return None
+        Bv = self._Bv
+        if self._v_past is None:  # at rest at the first value
+            first = np.zeros(self.nd) if v is None else v
+            self._v_past = np.tile(first, (Bv.shape[0] + 1, 1))
+        past = self._v_past
+        known = np.einsum("ijk,ik->j", Bv, past[:-1] - past[1:])
+        vk = past[0] if v is None else v
+        self._v_past = np.vstack([vk[None], past[:-1]])
+        return known
 
     def _excite(self, u_prev: np.ndarray) -> tuple[np.ndarray, _ExcitationStep]:
         """The identification input: holding input + PRBS, within the limits."""
@@ -355,14 +360,21 @@ class AdaptiveMPC:
     def set_model(self, model: ARXModel) -> None:
         """Adopt ``model`` now (bumpless: the controller's history and plan carry over).
 
-        The estimator is not changed; a model of lower order is padded with zeros.
+        The estimator is not changed; a model of lower order is padded with zeros.  A
+        model without ``Bv`` keeps the one in use; the controller's noise filter ``T``
+        replaces the model's.
         """
-        if not isinstance(model, ARXModel) or (model.ny, model.nu) != (self.ny, self.nu):
-            raise ConfigurationError(f"model: expected an ARXModel with ny={self.ny}, nu={self.nu}")
+        if not isinstance(model, ARXModel) or (model.ny, model.nu) != (self.ny, self.nu) or (
+                model.nd not in (0, self.nd)):
+            raise ConfigurationError(f"model: expected an ARXModel with ny={self.ny}, nu={self.nu}"
+                                     f" and nd={self.nd} (or 0: the Bv in use is kept)")
         model = _padded(model, self.rls.n)
         self._adopt(model, step_response(model, self.N))
 
     def _adopt(self, model: ARXModel, response: np.ndarray) -> None:
+        if self._Bv is not None and not model.nd:  # an identified model: the known Bv
+            model = ARXModel(A=model.A, B=model.B, Bv=_pad(self._Bv, model.n), dt=model.dt,
+                             disturbance_names=self._v_names)
         new = MPC(model, **self._mpc_args)
         if self.mpc is not None:
             new.restore(self.mpc.state(), same_model=False)
@@ -384,40 +396,3 @@ class AdaptiveMPC:
             h, tmp = tmp, h
         state.update(history=h, primed=bool(self._pairs), plan=None, k=self.k)
         return state
-
-
-def step_response(model: ARXModel, N: int) -> np.ndarray:
-    """Outputs ``s_1 .. s_N`` after a unit step of each input at ``k = 0``, ``(N, ny, nu)``."""
-    n, ny, nu = model.n, model.ny, model.nu
-    A, B = model.A, model.B
-    cum_B = np.cumsum(B, axis=0)  # with u_j = I for j >= 0: sum_i B_i u_{j-i} = sum_{i<=j} B_i
-    S = np.zeros((N + 1, ny, nu))  # S[j]: y_j, y_0 = 0 (no feedthrough)
-    for j in range(1, N + 1):
-        acc = cum_B[min(j, n) - 1].copy()
-        for i in range(1, min(j, n + 1)):
-            acc -= A[i - 1] @ S[j - i]
-        S[j] = acc
-    return S[1:]
-
-
-def relative_change(new: np.ndarray, old: np.ndarray) -> float:
-    """``||new - old||_F / ||old||_F`` (infinite when ``old`` is zero and ``new`` is not)."""
-    den = float(np.linalg.norm(old))
-    num = float(np.linalg.norm(new - old))
-    return num / den if den > 0 else (0.0 if num == 0 else float("inf"))
-
-
-def _padded(model: ARXModel, order: int) -> ARXModel:
-    """``model`` with zero coefficients up to ``order`` (same dynamics, longer history)."""
-    if model.n > order:
-        raise ConfigurationError(f"order: expected >= the model's order {model.n}, found {order}")
-    if model.n == order:
-        return model
-    return ARXModel(A=_pad(model.A, order), B=_pad(model.B, order), dt=model.dt)
-
-
-def _probe_model(n: int, ny: int, nu: int, dt: float) -> ARXModel:
-    """A placeholder model with the right sizes, to validate the MPC settings early."""
-    B = np.zeros((n, ny, nu))
-    B[0] = np.eye(ny, nu) + 1e-3
-    return ARXModel(A=np.zeros((n, ny, ny)), B=B, dt=dt)

@@ -149,16 +149,21 @@ class RLSEstimator:
         self._u = np.zeros((self.n + 1, self.nu))  # row i: u_{k-1-i}
         self._seen = 0
 
-    def update(self, y: Any, u_prev: Any, learn: bool = True) -> bool:
+    def update(self, y: Any, u_prev: Any, learn: bool = True, *, known: Any = None) -> bool:
         """Add the measurement ``y_k`` and the input ``u_{k-1}`` held over ``[k-1, k)``.
 
         Returns True when the parameters were updated (False while the regressor is
         still being filled, or with ``learn=False``: the samples then only keep the
-        regressor current, the estimate and ``P`` stay as they are).  Non-finite or
-        wrongly shaped data raise before anything changes.
+        regressor current, the estimate and ``P`` stay as they are).  ``known``
+        (shape ``(ny,)``) is a known part of ``Delta y_k`` taken off the regression's
+        target, e.g. ``sum_i Bv_i Delta v_{k-i}`` of a measured disturbance through known
+        coefficients (not identified).  Non-finite or wrongly shaped data raise before
+        anything changes.
         """
         yk = vector(y, self.ny, "y", allow_scalar=self.ny == 1)
         uk = vector(u_prev, self.nu, "u_prev", allow_scalar=self.nu == 1)
+        off = 0.0 if known is None else vector(known, self.ny, "known",
+                                               allow_scalar=self.ny == 1)
         ready = self._seen >= self.n + 1
         # Shift u_{k-1} in first: the regressor uses Delta u_{k-1} .. Delta u_{k-n}.
         self._u[1:] = self._u[:-1]
@@ -168,7 +173,7 @@ class RLSEstimator:
             dy = self._y[:-1] - self._y[1:]  # rows: Delta y_{k-1} .. Delta y_{k-n}
             du = self._u[:-1] - self._u[1:]  # rows: Delta u_{k-1} .. Delta u_{k-n}
             phi = np.concatenate([-dy.ravel(), du.ravel()])
-            self._rls(phi, yk - self._y[0])
+            self._rls(phi, yk - self._y[0] - off)
         self._y[1:] = self._y[:-1]
         self._y[0] = yk
         self._seen += 1

@@ -223,7 +223,10 @@ def _plant_inputs(controller: Any, plant: Any, measured: Any,
     from .disturbance import disturbance_columns
 
     ny, nu = controller.ny, controller.nu
-    nd = int(getattr(getattr(controller, "predictor", None), "nd", 0) or 0)
+    nd = getattr(controller, "nd", None)  # AdaptiveMPC says; an MPC's predictor does
+    if nd is None:
+        nd = getattr(getattr(controller, "predictor", None), "nd", 0)
+    nd = int(nd or 0)
     extra = plant.nu - nu
     if plant.ny != ny or extra < 0 or (extra and measured is None and which is None):
         more = (f"; give measured_disturbance= for the plant's {extra} other inputs"
