@@ -250,7 +250,9 @@ class AdaptiveMPC:
             if not finite_w:
                 raise MeasurementError(f"w: expected finite values, found {w!r}")
         u_prev = self._u_prev if ua is None else ua
-        self.rls.update(yk, u_prev, learn=self.adapting, known=self._known(dist.get("v")))
+        known, v_past = self._known(dist.get("v"))
+        self.rls.update(yk, u_prev, learn=self.adapting, known=known)
+        self._v_past = v_past
         if self._pairs:
             self._pairs[-1] = (self._pairs[-1][0], u_prev)
         change, rebuilt = float("nan"), False
@@ -292,22 +294,20 @@ class AdaptiveMPC:
             out["v_preview"] = preview_signal(v_preview, self.nd, "v_preview")
         return out
 
-    def _known(self, v: np.ndarray | None) -> np.ndarray | None:
-        """``sum_i Bv_i (v_{k-i} - v_{k-i-1})``: the known part of ``Delta y_k``.
+    def _known(self, v: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The known part ``sum_i Bv_i (v_{k-i} - v_{k-i-1})`` of ``Delta y_k``.
 
-        Shifts ``v_k`` (``None``: the last one held) into the past values afterwards.
+        And the past values with ``v_k`` shifted in (``None``: the last one held), for
+        the caller to commit once the estimator has taken the sample.
         """
         if self._Bv is None:
-            return None
-        Bv = self._Bv
-        if self._v_past is None:  # at rest at the first value
-            first = np.zeros(self.nd) if v is None else v
-            self._v_past = np.tile(first, (Bv.shape[0] + 1, 1))
+            return None, None
         past = self._v_past
-        known = np.einsum("ijk,ik->j", Bv, past[:-1] - past[1:])
+        if past is None:  # at rest at the first value
+            past = np.tile(np.zeros(self.nd) if v is None else v, (self._Bv.shape[0] + 1, 1))
+        known = np.einsum("ijk,ik->j", self._Bv, past[:-1] - past[1:])
         vk = past[0] if v is None else v
-        self._v_past = np.vstack([vk[None], past[:-1]])
-        return known
+        return known, np.vstack([vk[None], past[:-1]])
 
     def _excite(self, u_prev: np.ndarray) -> tuple[np.ndarray, _ExcitationStep]:
         """The identification input: holding input + PRBS, within the limits."""
