@@ -7,6 +7,7 @@ the start of each block.
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import event, given
 from hypothesis import strategies as st
 
@@ -112,3 +113,60 @@ def test_warm_start_does_not_change_a_blocked_answer(s, backend):
     _rebuilt_keeps_the_blocks(s.mpc())
     inv.assert_warm_start_invariant(s.mpc(solver=solver(backend)), s.plant, 40,
                                     allow_fallback=FALLS_BACK, **s.signals)
+
+
+# -- found by the properties (HYPOTHESIS_PROFILE=dev) ----------------------------------------
+# A blocked horizon whose first block is 7 samples long, 3 inputs of which the third acts
+# only as a small offset: the Hessian is flat along a direction (curvature ~0.1), and
+# OSQP's point passes the optimality check (KKT to kkt_tol = 1e-9) while its tracking
+# objective is 1.6e-10 above DAQP's (the one tolerance table allows 1e-10).  The same
+# class of case fails the warm-start property (objectives 1.1e-10 apart).  Kept until the
+# check (or the tolerance table) resolves flat directions consistently.
+_FLAT_A = [[[0.5809555765017587, -0.03598247101426538],
+            [0.13863712527004912, -0.5475329837884445]],
+           [[-2.1527455595142266e-17, 1.7454162479134703e-16],
+            [-6.724927004441281e-16, 5.452477561831573e-15]],
+           [[0.0, 0.0], [0.0, 0.0]]]
+_FLAT_B = [[[0.1423298850817834, -0.07755051009426625, -0.11863072491986124],
+            [-0.189751629452352, 0.06909329137396057, 5.919309307530975e-49]],
+           [[0.1423298850817834, -0.07755051009426625, 0.05931536245992893],
+            [0.27087573418289035, -0.08989916202896357, 5.919309307530975e-49]],
+           [[0.5058180180854872, 0.13710978460120257, 0.059315362459932304],
+            [-0.011805542072561799, 0.24703937875375076, 5.919309307530975e-49]]]
+_FLAT_PLANT_A = [[[0.56864330912023, -0.03521988980824024],
+                  [0.13569897057393673, -0.5359290457778949]],
+                 [[-2.0624656271578005e-17, 1.6722185306546816e-16],
+                  [-6.442902985216333e-16, 5.2238163978210135e-15]],
+                 [[0.0, 0.0], [0.0, 0.0]]]
+_FLAT_PLANT_B = [[[0.14420741783512198, -0.07567297734092766, -0.11675319216652263],
+                  [-0.18554486431108452, 0.07330005651522804, 0.00420676514126747]],
+                 [[0.13800330952950376, -0.08187708564654585, 0.05498878690764933],
+                  [0.26456596771960134, -0.09620892849225253, -0.006309766463288966]],
+                 [[0.4813342392196386, 0.11262600573535389, 0.03483158359408362],
+                  [-0.020006993542530722, 0.23883792728378184, -0.008201451469968925]]]
+
+
+@needs_qp
+@pytest.mark.skipif("osqp" not in QP_SOLVERS, reason="the case is OSQP's")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "a flat direction of a blocked horizon: OSQP's plan passes the KKT check (1e-9) with a "
+    "tracking objective 1.6e-10 above DAQP's (tolerance 1e-10); found by the dev profile"))
+def test_backends_agree_on_a_flat_blocked_horizon():
+    import numpy as np
+
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    k = np.arange(40)[:, None]
+    s = Scenario(
+        model=ARXModel(A=_FLAT_A, B=_FLAT_B), plant=ARXModel(A=_FLAT_PLANT_A, B=_FLAT_PLANT_B),
+        tuning=Tuning(N=10, Nu=(7, 1, 1, 1), No=0, Qy=1.8872394965786965,
+                      Qu=0.34350206313075227),
+        steps=40, reference=np.zeros((40, 2)), input_disturbance=np.zeros((40, 3)),
+        output_disturbance=np.where(k >= 1, 0.14552362390791673, 0.0) * np.ones((40, 2)),
+        limits=Limits(du_min=-0.05, du_max=0.05,
+                      u_min=[-0.360152257564625, -0.3683203868040645, -0.05],
+                      u_max=[0.05, 0.05, 0.07355420143245137], y_min=-0.05,
+                      y_max=0.19552362390791672))
+    inv.assert_backends_agree(s.mpc(), ["daqp", "osqp"], s.plant, 40,
+                              allow_fallback=FALLS_BACK, **s.signals)
