@@ -15,7 +15,6 @@ import time
 from typing import Any
 
 import numpy as np
-from scipy.linalg.lapack import dtrtrs
 
 from ._ladder import Outcome, QPSteps
 from .disturbance import measured_disturbance
@@ -74,11 +73,7 @@ class Stepping(QPSteps):
                                 self._options["time_limit"])
         fp = self.fastpath
         ts = time.perf_counter()
-        if fp.gain is None:
-            c1 = fp.K_c1.dot(dn)
-            v = dtrtrs(fp.R, c1)[0]
-        else:
-            c1, v = None, fp.gain[0].dot(dn)
+        v, c1 = fp.plan_of(dn)
         solve_time = time.perf_counter() - ts
         if not self._finite_by_bound and not math.isfinite(v.dot(v)):
             raise MeasurementError(_OVERFLOW)
@@ -131,11 +126,7 @@ class Stepping(QPSteps):
                                 self._options["time_limit"])
         fp = self.fastpath
         ts = time.perf_counter()
-        if fp.gain is None:
-            c1 = fp.K_c1.dot(dn)
-            v = dtrtrs(fp.R, c1)[0]
-        else:
-            c1, v = None, fp.gain[0].dot(dn)
+        v, c1 = fp.plan_of(dn)
         solve_time = time.perf_counter() - ts
         self._plan = v
         du = v[: pred.nu].copy()

@@ -120,6 +120,17 @@ class FastPath:
         # v.v is finite iff every entry is
         return v, c1, info == 0 and math.isfinite(v.dot(v))
 
+    def plan_of(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`plan` of a constant reference, ``d = [w; h]``, without the finite check.
+
+        ``(v, c1)``; for callers that proved the plan finite for every ``d`` they accept
+        (the controller's lean routes: the plan map's row sums times its data range).
+        """
+        if self.gain is None:
+            c1 = self.K_c1.dot(d)
+            return dtrtrs(self.R, c1)[0], c1
+        return self.gain[0].dot(d), None
+
     def meets_limits(self, v: np.ndarray, h: np.ndarray,
                      offset: np.ndarray | None = None) -> bool:
         """True when the plan ``v`` (slacks zero) meets every limit of this step exactly.
