@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import event, given
+from hypothesis import assume, event, given
 from hypothesis import strategies as st
 
 from ofmpc import MPC, simulate
@@ -53,6 +53,10 @@ def test_runs_feed_v_and_replays_repeat_it(s):
     np.testing.assert_array_equal(traj.measured_disturbance, s.measured_disturbance)
     again = replay(rebuild(mpc), recs)
     np.testing.assert_array_equal([r.u for r in again], [r.u for r in recs])
+    # v must move the predictions for its absence to show (Bv v can cancel: Bv = [-1, -1]
+    # with v = [1, -1] was drawn by the dev profile)
+    effect = np.einsum("kij,tj->kti", np.asarray(s.model.Bv), np.asarray(s.measured_disturbance))
+    assume(np.abs(np.diff(effect, axis=1)).max(initial=0.0) > 1e-6)
     blind = [type(r)(r.k, r.u_prev, r.u, r.y, r.w, r.info) for r in recs]  # v dropped
     ignored = replay(rebuild(mpc), blind)
     assert not np.allclose([r.u for r in ignored], [r.u for r in recs], rtol=0, atol=1e-9)

@@ -8,6 +8,7 @@ limits are checked at every step, fallback steps included.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import event, given, target
 from hypothesis import strategies as st
 
@@ -166,3 +167,47 @@ def test_the_harness_objective_is_the_controllers(s, backend):
         slack = r.info.slack.ravel()
         J = float(e @ e + slack @ slack + weight * slack.sum())
         assert abs(J - r.info.cost) <= 1e-9 * max(1.0, abs(r.info.cost)), (J, r.info.cost)
+
+
+# -- found by the properties (HYPOTHESIS_PROFILE=dev) ----------------------------------------
+# Two outputs, soft limits, an input load that drives a soft limit out of the moves' reach
+# while other rows land on their limits (degenerate active sets, as the measured-
+# disturbance cases of test_disturbance_invariants.py): OSQP's plan passes the KKT check
+# with its tracking objective 4.9e-10 above DAQP's (tolerance 1e-10); qpsolvers:clarabel's
+# point gets no verified optimum after 4 active-set corrections (dual 9.5e5) and falls
+# back where DAQP solves.  Kept until the check resolves such sets.
+_A = [[[-0.00030049244981764333, 0.0], [0.0, 0.0]], [[0.0044034503797551975, 0.0], [0.0, 0.0]]]
+_DEGENERATE = {
+    "osqp": ([0.6896491410389782, 0.27136366366068765, -0.25410038176340694,
+              0.7304964053694889], (1.0, 1.0), -0.25,
+             dict(du_min=-1.0, du_max=0.0625, u_min=-1.0, u_max=[1.0, 1.25], y_min=-0.0625,
+                  y_max=0.5)),
+    "qpsolvers:clarabel": ([0.23543048850660753, 0.27136366366068765, -0.08674407528174277,
+                            0.7304964053694889], (0.5, 0.05), -0.2518422069427294,
+                           dict(du_min=-0.05, du_max=0.05, u_min=-0.05,
+                                u_max=[0.050000000000000065, 0.3018422069427294],
+                                y_min=-0.05, y_max=0.05)),
+}
+
+
+@needs_qp
+@pytest.mark.parametrize("backend", sorted(_DEGENERATE))
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "degenerate soft-limit active sets: osqp's objective 4.9e-10 above DAQP's (tol 1e-10); "
+    "qpsolvers:clarabel falls back (no verified optimum after 4 corrections)"))
+def test_backends_agree_on_degenerate_soft_limits(backend):
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    if backend not in QP_SOLVERS:
+        pytest.skip(f"{backend} is not installed")
+    b, (Qy, Qu), load, lim = _DEGENERATE[backend]
+    B = np.array(b).reshape(1, 2, 2).repeat(2, axis=0)
+    model = ARXModel(A=_A, B=B)
+    k = np.arange(40)[:, None]
+    s = Scenario(model=model, plant=model, tuning=Tuning(N=6, Nu=1, No=0, Qy=Qy, Qu=Qu),
+                 steps=40, reference=np.zeros((40, 2)),
+                 input_disturbance=np.where(k >= 1, [0.0, load], 0.0),
+                 output_disturbance=np.zeros((40, 2)), limits=Limits(**lim))
+    inv.assert_backends_agree(s.mpc(), ["daqp", backend], s.plant, 40,
+                              allow_fallback=FALLS_BACK, **s.signals)
