@@ -40,8 +40,8 @@ def _no_verification(mp: pytest.MonkeyPatch) -> None:
 def _time_limit_dropped(mp: pytest.MonkeyPatch) -> None:
     qp = ctl.MPC._qp
 
-    def no_budget(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out, offset):
-        return qp(self, dn, hn, w, u_prev, lo, hi, None, t0, out, offset)
+    def no_budget(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out):
+        return qp(self, dn, hn, w, u_prev, lo, hi, None, t0, out)
     mp.setattr(ctl.MPC, "_qp", no_budget)
 
 

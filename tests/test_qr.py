@@ -103,14 +103,13 @@ def test_folded_step_vectors_equal_the_formed_ones():
     lim = Limits(du_min=-0.3, du_max=0.3, u_min=-1.0, u_max=1.0, y_min=-2.0, y_max=2.0)
     P = ProblemData(Predictor(model, 9, 3), 1, [1.0, 2.0], 0.3, lim)
     ws = P.workspace()
-    for preview, offset in ((False, None), (True, None), (False, True), (True, True)):
+    for preview in (False, True):
         h = rng.normal(size=P.predictor.history_size)
         w = rng.normal(size=(8 * 2,)) if preview else rng.normal(size=2)
         d = np.concatenate([w if not preview else np.zeros(2), h])
         u_prev = h[P.predictor.input_slice]  # fill reads u_{k-1} from the history
-        o = rng.normal(size=9 * 2) if offset else None
-        g, lo, hi = oracle.qp_vectors(P, h, w, u_prev, o)
-        ws.fill(d, h, w, o)
+        g, lo, hi = oracle.qp_vectors(P, h, w, u_prev)
+        ws.fill(d, h, w)
         np.testing.assert_allclose(ws.g, g, atol=1e-12)
         np.testing.assert_allclose(ws.l, lo, atol=1e-12)
         np.testing.assert_allclose(ws.u, hi, atol=1e-12)
@@ -118,7 +117,7 @@ def test_folded_step_vectors_equal_the_formed_ones():
 
 def test_the_fast_plan_equals_a_plain_least_squares():
     """FastPath.plan (QR folded into the maps, back substitution; or the explicit gain)
-    equals numpy's lstsq of the formed problem, with and without a preview and offset."""
+    equals numpy's lstsq of the formed problem, with and without a preview."""
     from ofmpc.fastpath import FastPath
     from ofmpc.predictor import Predictor
     from ofmpc.problem import ProblemData
@@ -129,14 +128,15 @@ def test_the_fast_plan_equals_a_plain_least_squares():
     P = ProblemData(Predictor(model, 9, 4), 2, [1.0, 2.0], 0.3)
     for explicit in (False, True):
         fp = FastPath(P, explicit_gain=explicit)
-        for preview, offset in ((False, None), (True, None), (False, True), (True, True)):
+        for preview in (False, True):
             h = rng.normal(size=P.predictor.history_size)
             w = rng.normal(size=(7 * 2,)) if preview else rng.normal(size=2)
             d = np.concatenate([w if not preview else np.zeros(2), h])
-            o = rng.normal(size=9 * 2) if offset else None
-            v, c1, ok = fp.plan(d, h, w, o)
+            v, c1, ok = fp.plan(d, h, w)
             assert ok and (c1 is None) == explicit
-            np.testing.assert_allclose(v, oracle.lstsq_plan(P, h, w, o), atol=1e-11)
+            np.testing.assert_allclose(v, oracle.lstsq_plan(P, h, w), atol=1e-11)
+            if not preview:  # the lean routes' plan_of: the same plan
+                np.testing.assert_array_equal(fp.plan_of(d)[0], v)
 
 
 def test_fast_path_test_agrees_with_the_verification():
@@ -153,14 +153,13 @@ def test_fast_path_test_agrees_with_the_verification():
     P = ProblemData(Predictor(model, 8, 3), 0, 1.0, 0.3, lim)
     fp, ws = FastPath(P), P.workspace()
     agree = {True: 0, False: 0}
-    for k in range(400):
+    for _ in range(400):
         h = rng.normal(size=P.predictor.history_size) * 0.5
         w = rng.normal(size=2)
         v = rng.normal(size=P.nv) * 0.1
-        o = rng.normal(size=8 * 2) * 0.3 if k % 2 else None
-        ws.fill(np.concatenate([w, h]), h, w, o)
+        ws.fill(np.concatenate([w, h]), h, w)
         z = np.concatenate([v, np.zeros(P.ns)])
         expected = ws.violation(z, 0.0) == 0.0
-        assert fp.meets_limits(v, h, o) == expected
+        assert fp.meets_limits(v, h) == expected
         agree[expected] += 1
     assert agree[True] > 20 and agree[False] > 20  # both outcomes were exercised

@@ -61,26 +61,26 @@ class QPSteps:
     qp: Backend | None
     predictor: Any
 
-    def _limited(self, dn, hn, w, u_prev, time_limit, t0, offset=None) -> Outcome:
+    def _limited(self, dn, hn, w, u_prev, time_limit, t0) -> Outcome:
         """The plan of a step whose unconstrained plan misses a limit (module docstring)."""
         P = self.problem
         if P.lim1 is not None:  # one input: the bounds on floats; arrays only to recover
             lo1, hi1 = bounds1(float(u_prev[0]), *P.lim1)
             if not lo1 > hi1:  # (project then uses the same floats)
-                return self._qp(dn, hn, w, u_prev, lo1, hi1, time_limit, t0, None, offset)
+                return self._qp(dn, hn, w, u_prev, lo1, hi1, time_limit, t0, None)
         lo, hi = P.first_move_bounds(u_prev)
         out = lo > hi
         if out.any():
             if out.all() or self.predictor.form != "incremental":
                 found = self._recovery(u_prev, lo, hi)
             else:  # only those inputs recover; the QP optimises the others around theirs
-                found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out, offset)
+                found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, out)
         else:
-            found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, None, offset)
+            found = self._qp(dn, hn, w, u_prev, lo, hi, time_limit, t0, None)
         found.bounds = (lo, hi)  # the projection then reuses them
         return found
 
-    def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out, offset) -> Outcome:
+    def _qp(self, dn, hn, w, u_prev, lo, hi, time_limit, t0, out) -> Outcome:
         """Climb the ladder: each rung's backends in turn; the first verified plan wins.
 
         ``time_limit`` bounds the whole step: each solve gets what is left of it, less a
@@ -90,7 +90,7 @@ class QPSteps:
         status, solve_time, point = Status.ERROR, 0.0, np.zeros(0)
         for rung in self._rungs:
             D, ws = rung.data, rung.workspace
-            ws.fill(dn, hn, w, offset)
+            ws.fill(dn, hn, w)
             if out is not None:
                 ws.recovering(out, lo, hi)
             for backend in rung.backends:

@@ -139,13 +139,13 @@ class Stepping(QPSteps):
 
     def _finish(self, t0: float, dn: np.ndarray, hn: np.ndarray, w: np.ndarray,
                 preview: np.ndarray | None, u_prev: np.ndarray, limit: float | None,
-                known: tuple[np.ndarray, Any] | None = None, offset: Any = None) -> np.ndarray:
+                known: tuple[np.ndarray, Any] | None = None) -> np.ndarray:
         """The plan of this step, its first move applied and committed (steps 2-5).
 
         ``known``: the unconstrained plan ``(v, c1)`` when the caller has it already.
         Never raises for a solver failure: the fallback applies.
         """
-        out = self._plan_of(t0, dn, hn, w, u_prev, limit, known, offset)
+        out = self._plan_of(t0, dn, hn, w, u_prev, limit, known)
         z, P, nu = out.z, out.data, self.predictor.nu
         # the hard limits hold exactly, not to a tolerance (ProblemData.project)
         if self.predictor.form == "incremental":
@@ -164,17 +164,17 @@ class Stepping(QPSteps):
             out.solve_time, out.violation, out.rung, out.verdict, out.data, d_used, preview,
             out.c1))
 
-    def _plan_of(self, t0, dn, hn, w, u_prev, limit, known, offset) -> Outcome:
+    def _plan_of(self, t0, dn, hn, w, u_prev, limit, known) -> Outcome:
         """The unconstrained / fast plan when it is the answer, else the QP ladder's."""
         fp = self.fastpath
         if not self._constrained or self._options["fast_path"]:
             ts = time.perf_counter()
-            v, c1, ok = (known[0], known[1], True) if known else fp.plan(dn, hn, w, offset)
+            v, c1, ok = (known[0], known[1], True) if known else fp.plan(dn, hn, w)
             t = time.perf_counter() - ts
             if not ok:
                 raise MeasurementError(_OVERFLOW)
             if known is None and self._constrained:
-                path = "fast" if fp.meets_limits(v, hn, offset) else ""
+                path = "fast" if fp.meets_limits(v, hn) else ""
             else:
                 path = "" if self._constrained else "unconstrained"
             if path:
@@ -182,7 +182,7 @@ class Stepping(QPSteps):
                 P = self.problem
                 z = v if P.ns == 0 else np.concatenate([v, np.zeros(P.ns)])
                 return Outcome(z, _QR_SOLVED, path, "qr", P, "configured", c1, t)
-        return self._limited(dn, hn, w, u_prev, limit, t0, offset)
+        return self._limited(dn, hn, w, u_prev, limit, t0)
 
     def _commit(self, h: np.ndarray, u: np.ndarray, primed: bool, t0: float,
                 fields: tuple[Any, ...]) -> np.ndarray:

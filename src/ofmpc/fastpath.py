@@ -97,20 +97,15 @@ class FastPath:
         return (np.ascontiguousarray(np.vstack(W)), np.ascontiguousarray(np.vstack(E)),
                 np.concatenate(c))
 
-    def plan(self, d: np.ndarray, h: np.ndarray, w: np.ndarray,
-             offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, bool]:
+    def plan(self, d: np.ndarray, h: np.ndarray,
+             w: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, bool]:
         """The unconstrained plan ``v`` of this step: ``(v, c1, ok)``.
 
         ``d = [w; h]`` for a constant reference ``w`` (``(ny,)``); a weighted preview ``w``
         uses ``K_pw w + K_ph h``.  ``c1`` is None with the explicit gain.  ``ok`` is False
         for a failed or non-finite solve (a plan beyond ``1e154`` counts as one).
-        ``offset``: a known addition to the free response (``(N ny,)``) or None.
         """
         const = w.shape[0] == self.data.predictor.ny
-        if offset is not None:  # it enters as a change of the weighted reference
-            D = self.data
-            wp = (np.tile(w, D.n_top // w.shape[0]) if const else w) - offset[D.rows]
-            return self.plan(d, h, wp)
         if self.gain is not None:  # explicit gain: c1 is not needed (cost: from the plan)
             Kc, Kw, Kh = self.gain
             v = Kc @ d if const else Kw @ w + Kh @ h
@@ -131,36 +126,16 @@ class FastPath:
             return dtrtrs(self.R, c1)[0], c1
         return self.gain[0].dot(d), None
 
-    def meets_limits(self, v: np.ndarray, h: np.ndarray,
-                     offset: np.ndarray | None = None) -> bool:
+    def meets_limits(self, v: np.ndarray, h: np.ndarray) -> bool:
         """True when the plan ``v`` (slacks zero) meets every limit of this step exactly.
 
         ``u_{k-1}`` is read from ``h`` (it is part of the history); one stacked product.
-        ``offset``: the free response's known addition (it moves the output rows).
         """
         if not self.c.size:
             return True
         lhs = self.W.dot(v)
         lhs += self.E.dot(h)
-        if offset is not None:
-            lhs += self._offset_rows(offset)
         return bool((lhs <= self.c).all())
-
-    def _offset_rows(self, offset: np.ndarray) -> np.ndarray:
-        """The rows' change ``E_o offset`` for a known free-response addition."""
-        D = self.data
-        nv = D.nv
-        out = np.zeros(self.c.size)
-        n_box = int(np.isfinite(D.lb[:nv]).sum() + np.isfinite(D.ub[:nv]).sum())
-        at = n_box
-        m = D.m_hard
-        for sign, bound in ((-1.0, D.l0), (1.0, D.u0)):
-            fin = np.nonzero(np.isfinite(bound))[0]
-            rows = fin[fin >= m]
-            k = at + np.searchsorted(fin, rows)
-            out[k] = sign * offset[D.f_idx[rows - m]]
-            at += fin.size
-        return out
 
     def gain_matrix(self, first_move: bool = False) -> np.ndarray:
         """``K = R1^{-1} K_c1`` of the plan ``v = K d`` (new); ``first_move``: first rows."""

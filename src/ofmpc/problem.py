@@ -325,14 +325,13 @@ class StepWorkspace:
                                                    else data.checks_hard)[1].size)])
                    for soft in (False, True)}
 
-    def fill(self, d: np.ndarray, h: np.ndarray, w: np.ndarray,
-             offset: np.ndarray | None = None) -> None:
+    def fill(self, d: np.ndarray, h: np.ndarray, w: np.ndarray) -> None:
         """Fill this step's ``g``, ``l``, ``u`` from its data ``d = [w; h]``.
 
         ``g_v = K_g d`` (a weighted preview ``w``: ``K_gw w + K_gh h``); the row bounds are
         ``[l0; u0] - Z2 h``: the hard rows move by ``-O u_{k-1}`` (``u_{k-1}`` is read from
-        its slot of ``h``), the output rows by ``-M_r h``.  ``offset``: a known addition
-        to the free response, ``(N ny,)`` (a measured disturbance's preview), or None.
+        its slot of ``h``), the output rows by ``-M_r h``.  (A measured disturbance and its
+        preview are part of ``h``: :mod:`ofmpc.disturbance`.)
         """
         D = self.data
         gv = self.g[: D.nv]
@@ -341,16 +340,9 @@ class StepWorkspace:
         else:
             np.dot(D.K_gw, w, out=gv)
             gv += D.K_gh @ h
-        if offset is not None:
-            gv += D.QyG_T @ (D.Qy_bar @ offset[D.rows])
         if self.lu.size:
             # one product: u_{k-1} is a part of h (the controller passes h's own)
             np.subtract(D.lu0, D.Z2.dot(h), out=self.lu)
-            if offset is not None and D.f_idx.size:
-                m = D.m_hard
-                fo = offset[D.f_idx]
-                self.l[m:] -= fo
-                self.u[m:] -= fo
 
     def recovering(self, out: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         """Let the inputs ``out`` recover while the others are optimised.

@@ -17,10 +17,9 @@ import numpy as np
 __all__ = ["free_response", "qp_vectors", "rhs", "lstsq_plan"]
 
 
-def free_response(data: Any, h: np.ndarray, offset: np.ndarray | None = None) -> np.ndarray:
-    """``f = M h_k`` (eq. (19)-(22)), plus a known ``offset`` of the free response."""
-    f = data.predictor.M @ h
-    return f if offset is None else f + offset
+def free_response(data: Any, h: np.ndarray) -> np.ndarray:
+    """``f = M h_k`` (eq. (19)-(22))."""
+    return data.predictor.M @ h  # type: ignore[no-any-return]
 
 
 def rhs(data: Any, f: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -31,14 +30,14 @@ def rhs(data: Any, f: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.concatenate([data.Qy_bar @ (wt - f[rows]), np.zeros(data.A_v.shape[0] - data.n_top)])
 
 
-def qp_vectors(data: Any, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray,
-               offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def qp_vectors(data: Any, h: np.ndarray, w: np.ndarray,
+               u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(g, l, u)`` of this step's QP, formed: ``g_v = -A_v^T b``, the rows' bounds.
 
     ``g``'s slack part is ``soft_weight / 2``; the hard rows' bounds are ``l0 - O u_{k-1}``,
     the output rows' ``l0 - f_r``.
     """
-    f = free_response(data, h, offset)
+    f = free_response(data, h)
     b = rhs(data, f, w)
     g = data.g0.copy()
     g[: data.nv] = -(data.A_v.T @ b)
@@ -46,8 +45,7 @@ def qp_vectors(data: Any, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray,
     return g, data.l0 - shift[: data.l0.size], data.u0 - shift[: data.u0.size]
 
 
-def lstsq_plan(data: Any, h: np.ndarray, w: np.ndarray,
-               offset: np.ndarray | None = None) -> np.ndarray:
+def lstsq_plan(data: Any, h: np.ndarray, w: np.ndarray) -> np.ndarray:
     """The unconstrained plan by a plain least squares of ``A_v v = b`` (numpy's lstsq)."""
-    b = rhs(data, free_response(data, h, offset), w)
+    b = rhs(data, free_response(data, h), w)
     return np.linalg.lstsq(data.A_v, b, rcond=None)[0]
