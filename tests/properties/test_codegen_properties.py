@@ -162,3 +162,37 @@ def test_invariant_incremental_bookkeeping_on_generated(s, seed):
 def test_invariant_limits_respected_with_a_noise_filter_on_generated(s):
     mpc = s.mpc()
     inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)
+
+
+# -- found by the properties (HYPOTHESIS_PROFILE=dev) ----------------------------------------
+# Over-actuated (2 outputs, 3 inputs), N = 3, No = 1, soft output and hard input limits at
+# their bounds: once the generated step took the fast path where Python solved a QP (a
+# borderline fast-path test, the plan on a limit to rounding), once the moves differ by
+# 8.9e-7 on the same path (two verified plans of a degenerate problem).  Kept until the
+# generated QP and the Python check resolve such sets alike.
+_OVER = {
+    "path": ([0.408248290463863, -0.2672612419124244, -0.10910894511799618,
+              0.2041241452319315, 0.4008918628686366, -0.2182178902359924], 1, 2.0,
+             [-2.6994897427831788, -0.7845224838248483, -0.25], [1.0, 1.0, 2.3093073414159546]),
+    "moves": ([0.408248290463863, -0.2461829819586654, -0.15075567228888181,
+               0.2041241452319315, 0.4308202184276645, -0.15075567228888181], 2, 1.0,
+              [-3.4494897427831788, -1.7385489458759964, -1.0], [1.0, 1.0, 2.206045378311055]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_OVER))
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "over-actuated, limits at their bounds: a borderline fast-path test (C fast, Python "
+    "qp) and moves 8.9e-7 apart on a degenerate QP; found by the dev profile"))
+def test_generated_step_on_degenerate_over_actuated_limits(case):
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    b, Nu, Qy, u_min, u_max = _OVER[case]
+    model = ARXModel(A=np.zeros((1, 2, 2)), B=np.array(b).reshape(1, 2, 3))
+    s = Scenario(model=model, plant=model, tuning=Tuning(N=3, Nu=Nu, No=1, Qy=Qy, Qu=1.0),
+                 steps=80, reference=-np.ones((80, 2)), input_disturbance=np.zeros((80, 3)),
+                 output_disturbance=np.zeros((80, 2)),
+                 limits=Limits(du_min=-0.125, du_max=1.0, u_min=u_min, u_max=u_max,
+                               y_min=-1.5, y_max=0.5))
+    test_generated_step_equals_python.hypothesis.inner_test(s)
