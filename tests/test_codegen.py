@@ -90,39 +90,52 @@ def test_float_deviation_is_small(name, bound):
     assert not out.disagreements, out.disagreements[:5]
 
 
-@needs_cc
-def test_planted_fault_iteration_cap_gives_the_fallback():
-    """With one QP iteration allowed, steps that need more fall back: previous plan shifted."""
-    sc = SCENARIOS["mimo4"]()
-    mpc = sc.controller()
-    c = compile(mpc, max_iter=1)
+def _capped_loop(sc, mpc, steps):
+    """Python and C (iteration cap 1) from the same state each step of a closed loop.
+
+    Yields ``(uc, u, u_prev, state, path, status)`` per step; the plant follows Python.
+    """
     from ofmpc.codegen._stepper import load_state
     from ofmpc.plants import as_plant
 
+    c = compile(mpc, max_iter=1)
     plant = as_plant(sc.plant, sc.model.dt)
-    w, d_in, _ = sc.signals(120)
+    w, d_in, _ = sc.signals(steps)
     plant.reset(np.zeros(4))
     mpc.reset(u=np.zeros(4))
-    lim = mpc.problem.limits
-    fallbacks = 0
-    for k in range(120):
+    for k in range(steps):
         y = plant.output()
         state = mpc.state()
         load_state(c, state)
         uc = c.step(y, w[k])
         u_prev = state["history"][mpc.predictor.input_slice]
         u = mpc.step(y, w[k])
-        if c.path == "fallback":
+        yield uc, u, u_prev, state, c.path, c.status
+        plant.advance(u + d_in[k])
+
+
+def _first_move_bounds(lim, u_prev):
+    return (np.maximum(lim.du_min, lim.u_min - u_prev),
+            np.minimum(lim.du_max, lim.u_max - u_prev))
+
+
+@needs_cc
+def test_planted_fault_iteration_cap_gives_the_fallback():
+    """With one QP iteration allowed, steps that need more fall back: previous plan shifted."""
+    sc = SCENARIOS["mimo4"]()
+    mpc = sc.controller()
+    lim = mpc.problem.limits
+    fallbacks = 0
+    for uc, u, u_prev, state, path, status in _capped_loop(sc, mpc, 120):
+        if path == "fallback":
             fallbacks += 1
-            assert c.status.value == "iteration_limit"
+            assert status.value == "iteration_limit"
             plan = state["plan"]
             shifted = np.zeros(4) if plan is None else plan[4:8]
-            lo = np.maximum(lim.du_min, lim.u_min - u_prev)
-            hi = np.minimum(lim.du_max, lim.u_max - u_prev)
+            lo, hi = _first_move_bounds(lim, u_prev)
             np.testing.assert_allclose(uc, u_prev + np.clip(shifted, lo, hi), atol=1e-12)
         else:
             np.testing.assert_allclose(uc, u, atol=1e-10)
-        plant.advance(u + d_in[k])
     assert fallbacks >= 5
 
 
@@ -453,32 +466,16 @@ def test_positional_fallback_planted_fault():
     """Positional, iteration cap 1: the fallback holds the previous plan's amplitudes."""
     sc = SCENARIOS["mimo4"]()
     mpc = MPC(sc.model, N=15, Nu=5, Qu=0.3, form="positional", limits=sc.limits)
-    c = compile(mpc, max_iter=1)
-    from ofmpc.codegen._stepper import load_state
-    from ofmpc.plants import as_plant
-
-    plant = as_plant(sc.plant, sc.model.dt)
-    w, d_in, _ = sc.signals(80)
-    plant.reset(np.zeros(4))
-    mpc.reset(u=np.zeros(4))
     lim = mpc.problem.limits
     fallbacks = 0
-    for k in range(80):
-        y = plant.output()
-        state = mpc.state()
-        load_state(c, state)
-        uc = c.step(y, w[k])
-        u_prev = state["history"][mpc.predictor.input_slice]
-        u = mpc.step(y, w[k])
-        if c.path == "fallback":
+    for uc, _u, u_prev, state, path, _status in _capped_loop(sc, mpc, 80):
+        if path == "fallback":
             fallbacks += 1
             plan = state["plan"]
             target = u_prev if plan is None else plan[4:8]
-            lo = np.maximum(lim.du_min, lim.u_min - u_prev)
-            hi = np.minimum(lim.du_max, lim.u_max - u_prev)
+            lo, hi = _first_move_bounds(lim, u_prev)
             np.testing.assert_allclose(uc, u_prev + np.clip(target - u_prev, lo, hi),
                                        atol=1e-12)
-        plant.advance(u + d_in[k])
     assert fallbacks >= 3
 
 

@@ -57,6 +57,7 @@ import numpy as np
 import scipy.linalg
 
 from . import disturbance as _dist
+from ._arx_args import _samples
 from ._ss_predictor import StateSpacePredictor
 from ._validation import as_float_array, finite, is_control_system, positive_float
 from .exceptions import ConfigurationError, DimensionError, IllPosedProblemError
@@ -296,15 +297,6 @@ def _matrix(value: Any, name: str) -> np.ndarray:
         arr = arr.reshape(1, 1)
     if arr.ndim != 2:
         raise DimensionError(f"{name}: expected a 2-D matrix, found shape {arr.shape}")
-    return arr
-
-
-def _samples(value: Any, size: int, name: str) -> np.ndarray:
-    arr = as_float_array(value, name)
-    if arr.ndim == 1 and size == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2 or arr.shape[1] != size:
-        raise DimensionError(f"{name}: expected shape (T, {size}), found {arr.shape}")
     return arr
 
 
