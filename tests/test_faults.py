@@ -177,7 +177,10 @@ def test_bad_time_limit_at_step_is_rejected_before_anything_changes(bad):
 def test_time_limit_infinite_means_none():
     a, b = MPC(PAPER, N=10, time_limit=math.inf), MPC(PAPER, N=10)
     assert a.options["time_limit"] is None
-    np.testing.assert_array_equal(a.step(0.1, 1.0, time_limit=math.inf), b.step(0.1, 1.0))
+    # the general route (back substitution) against the scalar route (first-row gain)
+    np.testing.assert_allclose(a.step(0.1, 1.0, time_limit=math.inf), b.step(0.1, 1.0),
+                               rtol=1e-14, atol=0)
+    assert a.last.path == b.last.path == "unconstrained"
 
 
 # -- hold -----------------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -151,9 +153,11 @@ def test_the_unconstrained_gain_gives_the_controller_s_moves():
         u2, u1, y2, y1 = u1, u, y1, y
 
 
-def test_the_vector_and_general_routes_give_the_same_moves_bit_for_bit():
-    """Float vectors take the lean route (one reduction proves them in range); lists the
-    general one; both the SISO float route and its array twin agree too."""
+def test_the_vector_and_general_routes_give_the_same_moves():
+    """Float vectors take the lean route (one reduction proves them in range; the first
+    move from the first-move map ``K_1 d``), lists the general one (back substitution):
+    the same moves and plans to rounding, the same paths.  The SISO float route and its
+    array twin are the same arithmetic: bit for bit."""
     rng = np.random.default_rng(11)
     model = random_stable_arx(rng, 2, 3, 2)
     for limits in (None, Limits(du_min=-0.05, du_max=0.05, u_min=-1.0, u_max=1.0)):
@@ -161,13 +165,16 @@ def test_the_vector_and_general_routes_give_the_same_moves_bit_for_bit():
         for k in range(60):
             y, w = rng.normal(size=3), np.array([1.0, -1.0, 0.5]) * (k // 20)
             u1, u2 = lean.step(y, w), general.step(y.tolist(), w.tolist())
-            assert u1.tolist() == u2.tolist() and lean.last.path == general.last.path
-            assert lean.last.z.tolist() == general.last.z.tolist()
+            np.testing.assert_allclose(u1, u2, rtol=1e-13, atol=1e-13)
+            assert lean.last.path == general.last.path
+            np.testing.assert_allclose(lean.last.z, general.last.z, rtol=1e-12, atol=1e-12)
+            assert lean.last.du.tolist() == lean.last.z[: lean.nu].tolist()  # the applied move
     siso, twin = MPC(PAPER, N=10), MPC(PAPER, N=10)
     for _ in range(40):
         y = float(rng.normal())
         assert siso.step(y, 1.0).tolist() == twin.step(np.array([y]), np.array([1.0])).tolist()
-    for bad in (np.array([np.nan, 0.0, 0.0]), np.array([1e10, 0.0, 0.0])):
+    for bad in (np.array([np.nan, 0.0, 0.0]), np.array([1e10, 0.0, 0.0]),
+                np.array([np.inf, 0.0, 0.0]), np.array([2e154, 0.0, 0.0])):
         before = lean.state()
         with pytest.raises(MeasurementError, match="^y: "):
             lean.step(bad, np.zeros(3))
@@ -204,3 +211,22 @@ def test_the_record_of_a_step_cannot_reach_into_the_controller():
     for k in range(5):
         mpc.step(0.01 * k, -1.0)
     assert info.z.tolist() == z.tolist() and info.history.tolist() == h.tolist()
+
+
+def test_vectors_within_the_range_whose_square_sum_is_beyond_it_go_the_general_way():
+    """The vector route's test (``x . x <= data_range**2``) is sufficient, not necessary:
+    data within the range whose square sum exceeds it are decided by the general route,
+    accepted there, and give the same moves to rounding; beyond the range they fail."""
+    model = random_stable_arx(np.random.default_rng(5), 2, 3, 2)
+    a, b = MPC(model, N=8, Nu=3, data_range=1.0), MPC(model, N=8, Nu=3, data_range=1.0)
+    for k in range(20):
+        y = np.full(3, 0.9 * (-1) ** k)
+        ua, ub = a.step(y, np.array([0.95, -0.95, 0.9])), b.step(y.tolist(), [0.95, -0.95, 0.9])
+        np.testing.assert_allclose(ua, ub, rtol=1e-13, atol=1e-13)
+    before = a.state()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an overflow of the test is no warning
+        for bad in (np.array([1.01, 0.0, 0.0]), np.array([2e154, 2e154, 0.0])):
+            with pytest.raises(MeasurementError, match="^y: "):
+                a.step(bad, np.zeros(3))
+    assert a.state()["history"].tolist() == before["history"].tolist()

@@ -109,16 +109,17 @@ class Built:
 
     def runtime(self, predictor: Any, options: dict[str, Any]) -> Runtime:
         """The step's set-up beyond the problem (:class:`Runtime`)."""
-        return Runtime(predictor, self.problem, self.fastpath, options)
+        return Runtime(predictor, self.problem, self.fastpath, options, self.constrained)
 
 
 class Runtime:
     """What a step reads of its configuration besides the problem (set-up, once)."""
 
-    __slots__ = ("u_window", "fingerprint", "finite_by_bound", "yshape", "scalar")
+    __slots__ = ("u_window", "fingerprint", "finite_by_bound", "yshape", "scalar", "lean",
+                 "first")
 
     def __init__(self, predictor: Any, P: ProblemData, fp: FastPath,
-                 options: dict[str, Any]) -> None:
+                 options: dict[str, Any], constrained: bool = False) -> None:
         # the plausibility window of u_applied: the amplitude range widened by its width
         # (or by the option u_window); the data range where an input has no limit
         rng, lim, nu = options["data_range"], P.limits, predictor.nu
@@ -145,6 +146,37 @@ class Runtime:
         self.scalar = (predictor.ny == 1 and predictor.nu == 1 and type(predictor) is Predictor
                        and predictor.form == "incremental" and not predictor._p
                        and predictor.history_size == 2 * predictor.n + 1)
+        self.lean = _lean(predictor, P, fp, K, options, constrained) if (
+            self.scalar and self.finite_by_bound) else None
+        #: the vector route's first-move map ``K_1`` (``du_k = K_1 d``; the plan is formed
+        #: when read), where the plan is proved finite and ``R1`` is well conditioned
+        self.first = np.ascontiguousarray(K[: predictor.nu]) if (
+            predictor.form == "incremental" and self.finite_by_bound and K.size
+            and np.linalg.cond(fp.R) <= COND_MAX) else None
+
+
+#: Largest condition number of ``R1`` for which the lean routes use a folded first-move
+#: map (``R1^{-1}`` folded in, its rounding amplified at most by this much).
+COND_MAX = 1e8
+
+
+def _lean(predictor: Any, P: ProblemData, fp: FastPath, K: np.ndarray,
+          options: dict[str, Any], constrained: bool) -> tuple[Any, ...] | None:
+    """The scalar route's set-up: ``(k_1, o1, S, cx, lim1)`` (:meth:`Stepping._step1`).
+
+    ``k_1`` is the first row of the plan map as Python floats (``du_k = k_1 . d``), ``o1``
+    the slot of ``u_{k-1}`` in ``d``; with limits, ``(S, cx)`` is the fast-path test fused
+    with the first move (:meth:`FastPath.fused_rows`).  None where the route does not
+    apply: limits without the fast path (every step a QP), or an ``R1`` too
+    ill-conditioned to fuse.
+    """
+    fused = None
+    if constrained:
+        fused = fp.fused_rows(COND_MAX) if options["fast_path"] else None
+        if fused is None:
+            return None
+    S, cx = fused if fused is not None else (None, None)
+    return (K[0].tolist(), predictor._o + 1, S, cx, P.lim1)
 
 
 def _check_budget(chain: list[Backend], time_limit: float | None) -> None:

@@ -10,11 +10,12 @@ the history and keeps the record of the step.
 
 from __future__ import annotations
 
-import math
 import time
-from typing import Any
+from operator import mul
+from typing import Any, cast
 
 import numpy as np
+from scipy.linalg.blas import ddot
 
 from ._ladder import Outcome, QPSteps
 from .disturbance import measured_disturbance
@@ -29,8 +30,13 @@ class Stepping(QPSteps):
     """Plan, project, commit (mixed into :class:`~ofmpc.MPC`)."""
 
     fastpath: Any
-    _d: np.ndarray
+    _d_buf: np.ndarray
+    _dl: list[float] | None
     _d_next: np.ndarray
+    _lazy: tuple[list[float], float] | None
+    _plan_v: np.ndarray | None
+    _lean: tuple[Any, ...] | None
+    _first: np.ndarray | None
     _primed: bool
     _constrained: bool
     _finite_by_bound: bool
@@ -49,70 +55,119 @@ class Stepping(QPSteps):
     def _h(self) -> np.ndarray:  # pragma: no cover - MPC defines it
         raise NotImplementedError
 
-    def _step1(self, y: float, w: float, t0: float) -> np.ndarray:
-        """:meth:`step` of a SISO controller called with floats: no arrays built per step.
+    # The scalar route keeps d = [w; h] as a Python list (``_dl``) while it runs; the
+    # array buffer is brought up to date when anything else reads ``_d``.
+    @property
+    def _d(self) -> np.ndarray:
+        """The committed data ``d = [w; h]`` (the array buffer, in step with the list)."""
+        dl = self._dl
+        if dl is not None:
+            self._d_buf[:] = dl
+            self._dl = None
+        return self._d_buf
 
-        The same arithmetic as the array route (the history shift, the plan, the
-        projection of the first move, ``u_k = u_{k-1} + du_k``), on the controller's own
-        buffers and Python floats; QP steps continue on the array route.
+    @_d.setter
+    def _d(self, value: np.ndarray) -> None:
+        self._d_buf = value
+        self._dl = None
+
+    @property
+    def _plan(self) -> np.ndarray | None:
+        """The last plan ``v`` (warm start, fallback, hold); the scalar route's on demand."""
+        if self._lazy is not None:
+            self._plan_v = self._lean_plan(*self._lazy)
+            self._lazy = None
+        return self._plan_v
+
+    @_plan.setter
+    def _plan(self, value: np.ndarray | None) -> None:
+        self._plan_v = value
+        self._lazy = None
+
+    def _lean_plan(self, d: Any, du: Any) -> np.ndarray:
+        """The plan of a lean step (data ``d``): ``v = K d``, its first move the applied ``du``."""
+        v = self.fastpath.plan_of(np.array(d))[0]
+        v[: self.predictor.nu] = du
+        v.flags.writeable = False
+        return v
+
+    def _lean_record(self, rec: tuple[Any, ...]) -> tuple[Any, ...]:
+        """A lean step's record with its plan and data as arrays (read by ``last``)."""
+        d = np.array(rec[15])
+        v, c1 = self.fastpath.plan_of(d)
+        v[: self.predictor.nu] = rec[2]
+        P = rec[14]
+        z = v if not P.ns else np.concatenate([v, np.zeros(P.ns)])
+        z.flags.writeable = False
+        return (*rec[:3], z, *rec[4:15], d, rec[16], c1, *rec[18:])
+
+    def _step1(self, y: float, w: float, t0: float) -> np.ndarray:
+        """:meth:`step` of a SISO controller called with floats: no arrays on the way.
+
+        ``d = [w; y_k .. y_{k-n}; u_{k-1} ..]`` is a Python list; ``du_k = k_1 . d`` (the
+        first row of the plan map), or, with limits, one product ``S d`` gives ``du_k``
+        and every limit row of the unconstrained plan (:meth:`FastPath.fused_rows`).  The
+        first move is projected onto the hard limits, ``u_k = u_{k-1} + du_k``, and
+        ``u_k`` enters the history.  The plan itself is formed only when read (``last``,
+        a fallback, :meth:`hold`).  A plan that misses a limit goes to the QP ladder on
+        the array route.  Plausible data cannot fail here: the plan is proved finite at
+        set-up (:class:`~ofmpc._setup.Runtime`).
         """
         rng = self._options["data_range"]
         if not (abs(y) <= rng and abs(w) <= rng):
             self._plausible(y, w, None)
-        d, dn = self._d, self._d_next
-        o1 = self.predictor._o + 1  # u_{k-1} in d = [w; y_k .. y_{k-n}; u_{k-1} ..]
+        k1, o1, S, cx, lim1 = cast(tuple, self._lean)  # set: the caller checked
+        hl = self._dl
+        if hl is None:
+            hl = self._d_buf.tolist()
         if self._primed:
-            dn[2:o1] = d[1 : o1 - 1]
-            dn[1] = y
+            d = [w, y, *hl[1 : o1 - 1], *hl[o1:]]
         else:
-            dn[1:o1] = y
-        dn[o1:] = d[o1:]
-        dn[0] = w
-        if self._constrained and not self._options["fast_path"]:  # every step a QP
-            return self._finish(t0, dn, dn[1:], dn[:1], None, dn[o1 : o1 + 1].copy(),
-                                self._options["time_limit"])
-        fp = self.fastpath
+            d = [w, *(y,) * (o1 - 1), *hl[o1:]]
         ts = time.perf_counter()
-        v, c1 = fp.plan_of(dn)
-        solve_time = time.perf_counter() - ts
-        if not self._finite_by_bound and not math.isfinite(v.dot(v)):
-            raise MeasurementError(_OVERFLOW)
-        if self._constrained:
-            if not fp.meets_limits(v, dn[1:]):
-                return self._finish(t0, dn, dn[1:], dn[:1], None, dn[o1 : o1 + 1].copy(),
-                                    self._options["time_limit"], (v, c1))
-            path = "fast"
-        else:
+        if S is None:
+            du = sum(map(mul, k1, d))
             path = "unconstrained"
-        up = float(dn[o1])
-        du = float(v[0])
-        lim1 = self.problem.lim1
+        else:
+            out = S.dot(d)
+            if not (out <= cx).all():  # a limit missed: the QP ladder, on arrays
+                return self._lean_qp(d, t0)
+            du = float(out[0])
+            path = "fast"
+        solve_time = time.perf_counter() - ts
+        up = d[o1]
         if lim1 is not None:
             du = project1(du, up, *lim1)
-            v[0] = du
         u = up + du
-        self._plan = v
-        z = v if not self.problem.ns else np.concatenate([v, np.zeros(self.problem.ns)])
-        d_used = dn.copy()
-        self._d, self._d_next = dn, d
-        dn[o1 + 1 :] = dn[o1:-1]  # push u_k into the history (overlap: numpy buffers it)
-        dn[o1] = u
+        self._dl = [*d[:o1], u, *d[o1:-1]]  # the commit: u_k into the history
+        self._lazy = (d, du)
         self._primed = True
         k = self.k
         self.k = k + 1
-        z.flags.writeable = False  # the record's plan (shared with the kept plan): read-only
-        self._record = (k, u, du, z, Status.OPTIMAL, "solved", path, "qr", 0, solve_time,
+        self._record = (k, u, du, None, Status.OPTIMAL, "solved", path, "qr", 0, solve_time,
                         time.perf_counter() - t0, 0.0, "configured", None, self.problem,
-                        d_used, None, c1, self._options["limit_tol"])
+                        d, None, None, self._options["limit_tol"])
         self._info = None
         return np.array((u,))
 
-    def _step_vectors(self, y: np.ndarray, w: np.ndarray, t0: float) -> np.ndarray:
-        """:meth:`step` with ``y`` and a constant ``w`` as checked float vectors.
+    def _lean_qp(self, d: list[float], t0: float) -> np.ndarray:
+        """A scalar-route step whose unconstrained plan misses a limit: the array route."""
+        self._d  # noqa: B018  (the buffer brought up to date: the committed data)
+        dn = self._d_next
+        dn[:] = d
+        o1 = cast(tuple, self._lean)[1]
+        return self._finish(t0, dn, dn[1:], dn[:1], None, dn[o1 : o1 + 1].copy(),
+                            self._options["time_limit"], self.fastpath.plan_of(dn))
 
-        The tentative data as in the general route; an unconstrained incremental plan is
-        applied here directly (no limits: nothing to project), the rest goes on to
-        :meth:`_finish`.
+    def _step_vectors(self, y: np.ndarray, w: np.ndarray, t0: float) -> np.ndarray | None:
+        """:meth:`step` with ``y`` and a constant ``w`` as float vectors of shape ``(ny,)``.
+
+        The tentative data as in the general route, in the spare buffer; ``x . x`` of
+        ``x = [w; y_k]`` there within ``data_range**2`` proves both finite and every entry
+        within the data range (None when it is not, NaN included: the general route
+        then decides exactly, and says why; nothing is committed).  An
+        unconstrained incremental plan is applied here directly (no limits: nothing to
+        project), the rest goes on to :meth:`_finish`.
         """
         pred = self.predictor
         ny = pred.ny
@@ -120,22 +175,42 @@ class Stepping(QPSteps):
         hn = dn[ny:]
         pred.measure(self._d[ny:], hn, y, self._primed)
         dn[:ny] = w
-        u_prev = hn[pred.input_slice].copy()
+        x, rng = dn[: 2 * ny], self._options["data_range"]
+        if not ddot(x, x) <= rng * rng:  # BLAS ddot: an overflow is inf, never a warning
+            return None
         if self._constrained or pred.form != "incremental" or not self._finite_by_bound:
-            return self._finish(t0, dn, hn, dn[:ny], None, u_prev,
+            return self._finish(t0, dn, hn, dn[:ny], None, hn[pred.input_slice].copy(),
                                 self._options["time_limit"])
-        fp = self.fastpath
-        ts = time.perf_counter()
-        v, c1 = fp.plan_of(dn)
+        u_prev = hn[pred.input_slice]
+        K1 = self._first
+        if K1 is None:
+            ts = time.perf_counter()
+            v, c1 = self.fastpath.plan_of(dn)
+            solve_time = time.perf_counter() - ts
+            self._plan = v
+            du = v[: pred.nu].copy()
+            u = u_prev + du  # a new array (u_prev is a view of the buffer)
+            d_used = dn.copy()
+            self._d, self._d_next = dn, self._d
+            return self._commit(hn, u, True, t0, (
+                du, v, Status.OPTIMAL, "solved", "unconstrained", "qr", 0, solve_time, 0.0,
+                "configured", None, self.problem, d_used, None, c1))
+        ts = time.perf_counter()  # the first move only: du_k = K_1 d; the plan on demand
+        du = K1.dot(dn)
         solve_time = time.perf_counter() - ts
-        self._plan = v
-        du = v[: pred.nu].copy()
         u = u_prev + du
         d_used = dn.copy()
         self._d, self._d_next = dn, self._d
-        return self._commit(hn, u, True, t0, (
-            du, v, Status.OPTIMAL, "solved", "unconstrained", "qr", 0, solve_time, 0.0,
-            "configured", None, self.problem, d_used, None, c1))
+        pred.push_input(hn, u)
+        self._lazy = (d_used, du)
+        self._primed = True
+        k = self.k
+        self.k = k + 1
+        self._record = (k, u, du, None, Status.OPTIMAL, "solved", "unconstrained", "qr", 0,
+                        solve_time, time.perf_counter() - t0, 0.0, "configured", None,
+                        self.problem, d_used, None, None, self._options["limit_tol"])
+        self._info = None
+        return u.copy()
 
     def _finish(self, t0: float, dn: np.ndarray, hn: np.ndarray, w: np.ndarray,
                 preview: np.ndarray | None, u_prev: np.ndarray, limit: float | None,

@@ -145,8 +145,8 @@ class MPC(Configurable, Persistence, Stepping):
                            if not b.supports_time_limit]
         run = built.runtime(self.predictor, self._options)
         self._u_window, self._fingerprint = run.u_window, run.fingerprint
-        self._finite_by_bound, self._yshape, self._scalar = (
-            run.finite_by_bound, run.yshape, run.scalar)
+        self._finite_by_bound, self._yshape, self._lean, self._first = (
+            run.finite_by_bound, run.yshape, run.lean, run.first)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -195,6 +195,8 @@ class MPC(Configurable, Persistence, Stepping):
     def last(self) -> StepInfo | None:
         """What the last step did (:class:`~ofmpc.StepInfo`), None before the first step."""
         if self._info is None and self._record is not None:
+            if self._record[3] is None:  # the scalar route's: plan and data formed now
+                self._record = self._lean_record(self._record)
             self._info = StepInfo._of(self._record)
         return self._info
 
@@ -223,7 +225,7 @@ class MPC(Configurable, Persistence, Stepping):
         self._d = np.concatenate([np.zeros(P.ny), P.steady_history(y0, u0)])
         self._d_next = self._d.copy()
         self._primed = y is not None
-        self._plan: np.ndarray | None = None  # last plan v (no slacks): warm start, fallback
+        self._plan = None  # last plan v (no slacks): warm start, fallback
         self._reserve = 0.0  # seconds kept from a step budget for the work after a solve
         self.k = 0
         self._record: tuple[Any, ...] | None = None  # the last step's fields (StepInfo)
@@ -282,7 +284,8 @@ class MPC(Configurable, Persistence, Stepping):
             ``time_limit`` is not ``None`` or a positive number; state unchanged.
         """
         t0 = time.perf_counter()
-        if (self._scalar and type(y) is float and type(w) is float and u_applied is None
+        if (self._lean is not None and type(y) is float and type(w) is float
+                and u_applied is None
                 and time_limit is None and v is None and v_preview is None
                 and -MAX_ABS <= y <= MAX_ABS
                 and -MAX_ABS <= w <= MAX_ABS):
@@ -291,11 +294,17 @@ class MPC(Configurable, Persistence, Stepping):
                 and time_limit is None and v is None and v_preview is None
                 and y.shape == w.shape == self._yshape
                 and y.dtype == w.dtype == _F64):
-            # a measurement and a constant reference as float vectors: one reduction each
-            # proves them finite, within 1e150 and within the data range (NaN fails)
-            rng = self._options["data_range"]
-            if np.abs(y).max() <= rng and np.abs(w).max() <= rng:
-                return self._step_vectors(y, w, t0)
+            # a measurement and a constant reference as float vectors, checked on the way
+            # (finite, within the data range; NaN fails and goes the general way)
+            if self._lean is not None:  # SISO: the scalar route, the same arithmetic
+                rng = self._options["data_range"]
+                yf, wf = float(y[0]), float(w[0])
+                if abs(yf) <= rng and abs(wf) <= rng:
+                    return self._step1(yf, wf, t0)
+            else:
+                u = self._step_vectors(y, w, t0)
+                if u is not None:
+                    return u
         pred = self.predictor
         ny, nu = pred.ny, pred.nu
         yk = self._signal(y, ny, "y")

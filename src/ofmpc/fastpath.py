@@ -137,6 +137,25 @@ class FastPath:
         lhs += self.E.dot(h)
         return bool((lhs <= self.c).all())
 
+    def fused_rows(self, cond_max: float = 1e8) -> tuple[np.ndarray, np.ndarray] | None:
+        """The fast-path test and the first move as one product: ``(S, cx)`` or None.
+
+        ``S = [K_1; W K + [0 E]]`` with ``K = R1^{-1} K_c1`` (``K_1`` its first ``nu``
+        rows): ``S d`` is the first move of the unconstrained plan, then every limit row
+        of :meth:`meets_limits` at that plan, and the test is ``S d <= cx`` with
+        ``cx = [inf; c]``.  The rows differ from ``W v + E h`` by rounding amplified by
+        at most the condition number of ``R1``; None when that exceeds ``cond_max`` (the
+        caller then tests the plan itself).
+        """
+        if not self.c.size or np.linalg.cond(self.R) > cond_max:
+            return None
+        P = self.data.predictor
+        K = self.gain_matrix()
+        F = self.W @ K
+        F[:, P.ny :] += self.E  # d = [w; h]
+        S = np.ascontiguousarray(np.vstack([K[: P.nu], F]))
+        return S, np.concatenate([np.full(P.nu, np.inf), self.c])
+
     def gain_matrix(self, first_move: bool = False) -> np.ndarray:
         """``K = R1^{-1} K_c1`` of the plan ``v = K d`` (new); ``first_move``: first rows."""
         K = scipy.linalg.solve_triangular(self.R, self.K_c1)
