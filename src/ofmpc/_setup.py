@@ -116,7 +116,7 @@ class Runtime:
     """What a step reads of its configuration besides the problem (set-up, once)."""
 
     __slots__ = ("u_window", "fingerprint", "finite_by_bound", "yshape", "scalar", "lean",
-                 "first")
+                 "first", "fused")
 
     def __init__(self, predictor: Any, P: ProblemData, fp: FastPath,
                  options: dict[str, Any], constrained: bool = False) -> None:
@@ -150,9 +150,12 @@ class Runtime:
             self.scalar and self.finite_by_bound) else None
         #: the vector route's first-move map ``K_1`` (``du_k = K_1 d``; the plan is formed
         #: when read), where the plan is proved finite and ``R1`` is well conditioned
-        self.first = np.ascontiguousarray(K[: predictor.nu]) if (
-            predictor.form == "incremental" and self.finite_by_bound and K.size
-            and np.linalg.cond(fp.R) <= COND_MAX) else None
+        lean = (predictor.form == "incremental" and self.finite_by_bound and K.size > 0
+                and np.linalg.cond(fp.R) <= COND_MAX)
+        self.first = np.ascontiguousarray(K[: predictor.nu]) if lean else None
+        #: with limits and the fast path: its test fused with the first move (``S d``)
+        self.fused = fp.fused_rows(COND_MAX) if (
+            lean and constrained and options["fast_path"]) else None
 
 
 #: Largest condition number of ``R1`` for which the lean routes use a folded first-move

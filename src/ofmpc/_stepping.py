@@ -33,10 +33,11 @@ class Stepping(QPSteps):
     _d_buf: np.ndarray
     _dl: list[float] | None
     _d_next: np.ndarray
-    _lazy: tuple[list[float], float] | None
+    _lazy: tuple[Any, Any] | None  # (d, du) of a lean step whose plan is not formed yet
     _plan_v: np.ndarray | None
     _lean: tuple[Any, ...] | None
     _first: np.ndarray | None
+    _fused: tuple[np.ndarray, np.ndarray] | None
     _primed: bool
     _constrained: bool
     _finite_by_bound: bool
@@ -178,27 +179,31 @@ class Stepping(QPSteps):
         x, rng = dn[: 2 * ny], self._options["data_range"]
         if not ddot(x, x) <= rng * rng:  # BLAS ddot: an overflow is inf, never a warning
             return None
-        if self._constrained or pred.form != "incremental" or not self._finite_by_bound:
-            return self._finish(t0, dn, hn, dn[:ny], None, hn[pred.input_slice].copy(),
-                                self._options["time_limit"])
-        u_prev = hn[pred.input_slice]
-        K1 = self._first
-        if K1 is None:
-            ts = time.perf_counter()
-            v, c1 = self.fastpath.plan_of(dn)
+        sl, K1 = pred.input_slice, self._first
+        if self._constrained:
+            fused = self._fused
+            if fused is None:
+                return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
+                                    self._options["time_limit"])
+            ts = time.perf_counter()  # the fast-path test and the first move: one product
+            out = fused[0].dot(dn)
+            if not (out <= fused[1]).all():  # a limit missed: the QP ladder
+                return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
+                                    self._options["time_limit"], self.fastpath.plan_of(dn))
             solve_time = time.perf_counter() - ts
-            self._plan = v
-            du = v[: pred.nu].copy()
-            u = u_prev + du  # a new array (u_prev is a view of the buffer)
-            d_used = dn.copy()
-            self._d, self._d_next = dn, self._d
-            return self._commit(hn, u, True, t0, (
-                du, v, Status.OPTIMAL, "solved", "unconstrained", "qr", 0, solve_time, 0.0,
-                "configured", None, self.problem, d_used, None, c1))
-        ts = time.perf_counter()  # the first move only: du_k = K_1 d; the plan on demand
-        du = K1.dot(dn)
-        solve_time = time.perf_counter() - ts
-        u = u_prev + du
+            u_prev = hn[sl].copy()
+            du = self.problem.project(out[: pred.nu], u_prev)
+            path = "fast"
+        elif K1 is None or pred.form != "incremental" or not self._finite_by_bound:
+            return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
+                                self._options["time_limit"])
+        else:
+            ts = time.perf_counter()  # the first move only: du_k = K_1 d; the plan on demand
+            du = K1.dot(dn)
+            solve_time = time.perf_counter() - ts
+            u_prev = hn[sl]
+            path = "unconstrained"
+        u = u_prev + du  # a new array (u_prev may be a view of the buffer)
         d_used = dn.copy()
         self._d, self._d_next = dn, self._d
         pred.push_input(hn, u)
@@ -206,9 +211,9 @@ class Stepping(QPSteps):
         self._primed = True
         k = self.k
         self.k = k + 1
-        self._record = (k, u, du, None, Status.OPTIMAL, "solved", "unconstrained", "qr", 0,
-                        solve_time, time.perf_counter() - t0, 0.0, "configured", None,
-                        self.problem, d_used, None, None, self._options["limit_tol"])
+        self._record = (k, u, du, None, Status.OPTIMAL, "solved", path, "qr", 0, solve_time,
+                        time.perf_counter() - t0, 0.0, "configured", None, self.problem,
+                        d_used, None, None, self._options["limit_tol"])
         self._info = None
         return u.copy()
 

@@ -145,8 +145,8 @@ class MPC(Configurable, Persistence, Stepping):
                            if not b.supports_time_limit]
         run = built.runtime(self.predictor, self._options)
         self._u_window, self._fingerprint = run.u_window, run.fingerprint
-        self._finite_by_bound, self._yshape, self._lean, self._first = (
-            run.finite_by_bound, run.yshape, run.lean, run.first)
+        self._finite_by_bound, self._yshape, self._lean, self._first, self._fused = (
+            run.finite_by_bound, run.yshape, run.lean, run.first, run.fused)
 
     # -- properties ---------------------------------------------------------------------
     @property

@@ -4,9 +4,10 @@ A SISO controller fed ``(1,)`` float arrays (as :func:`ofmpc.simulate` does) tak
 scalar route: the first move from the first-row gain ``k_1 . d``, with limits the
 fast-path test fused into one product ``S d <= cx`` (:meth:`FastPath.fused_rows`), the
 plan formed only when read.  MIMO controllers fed float vectors take the vector route
-(``du = K_1 d``).  Replaying the same data with ``u_applied`` takes the general route
-(back substitution, the fast-path test on the plan itself): the moves, paths and plans
-must agree to rounding, and each lean decision must be the exact test's.
+(``du = K_1 d``; with limits the same fused test, ``S d <= cx``).  Replaying the same
+data with ``u_applied`` takes the general route (back substitution, the fast-path test on
+the plan itself): the moves, paths and plans must agree to rounding, and each lean
+decision must be the exact test's.
 """
 
 from __future__ import annotations
@@ -70,6 +71,13 @@ def test_scalar_route_equals_the_general_route_with_limits(s):
 @examples(10)
 @given(sts.scenarios(ny=2, max_order=2))
 def test_vector_route_equals_the_general_route(s):
+    _agree(s)
+
+
+@needs_qp
+@examples(10)
+@given(sts.scenarios(ny=2, max_order=2, limits=ALL_LIMITS))
+def test_vector_route_equals_the_general_route_with_limits(s):
     _agree(s)
 
 
