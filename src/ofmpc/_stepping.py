@@ -158,7 +158,7 @@ class Stepping(QPSteps):
         dn[:] = d
         o1 = cast(tuple, self._lean)[1]
         return self._finish(t0, dn, dn[1:], dn[:1], None, dn[o1 : o1 + 1].copy(),
-                            self._options["time_limit"], self.fastpath.plan_of(dn))
+                            self._options["time_limit"], True)
 
     def _step_vectors(self, y: np.ndarray, w: np.ndarray, t0: float) -> np.ndarray | None:
         """:meth:`step` with ``y`` and a constant ``w`` as float vectors of shape ``(ny,)``.
@@ -189,7 +189,7 @@ class Stepping(QPSteps):
             out = fused[0].dot(dn)
             if not (out <= fused[1]).all():  # a limit missed: the QP ladder
                 return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
-                                    self._options["time_limit"], self.fastpath.plan_of(dn))
+                                    self._options["time_limit"], True)
             solve_time = time.perf_counter() - ts
             u_prev = hn[sl].copy()
             du = self.problem.project(out[: pred.nu], u_prev)
@@ -219,13 +219,13 @@ class Stepping(QPSteps):
 
     def _finish(self, t0: float, dn: np.ndarray, hn: np.ndarray, w: np.ndarray,
                 preview: np.ndarray | None, u_prev: np.ndarray, limit: float | None,
-                known: tuple[np.ndarray, Any] | None = None) -> np.ndarray:
+                missed: bool = False) -> np.ndarray:
         """The plan of this step, its first move applied and committed (steps 2-5).
 
-        ``known``: the unconstrained plan ``(v, c1)`` when the caller has it already.
-        Never raises for a solver failure: the fallback applies.
+        ``missed``: the caller's fast-path test failed already (straight to the QP
+        ladder).  Never raises for a solver failure: the fallback applies.
         """
-        out = self._plan_of(t0, dn, hn, w, u_prev, limit, known)
+        out = self._plan_of(t0, dn, hn, w, u_prev, limit, missed)
         z, P, nu = out.z, out.data, self.predictor.nu
         # the hard limits hold exactly, not to a tolerance (ProblemData.project)
         if self.predictor.form == "incremental":
@@ -244,19 +244,19 @@ class Stepping(QPSteps):
             out.solve_time, out.violation, out.rung, out.verdict, out.data, d_used, preview,
             out.c1))
 
-    def _plan_of(self, t0, dn, hn, w, u_prev, limit, known) -> Outcome:
+    def _plan_of(self, t0, dn, hn, w, u_prev, limit, missed) -> Outcome:
         """The unconstrained / fast plan when it is the answer, else the QP ladder's."""
         fp = self.fastpath
-        if not self._constrained or self._options["fast_path"]:
+        if not missed and (not self._constrained or self._options["fast_path"]):
             ts = time.perf_counter()
-            v, c1, ok = (known[0], known[1], True) if known else fp.plan(dn, hn, w)
+            v, c1, ok = fp.plan(dn, hn, w)
             t = time.perf_counter() - ts
             if not ok:
                 raise MeasurementError(_OVERFLOW)
-            if known is None and self._constrained:
+            if self._constrained:
                 path = "fast" if fp.meets_limits(v, hn) else ""
             else:
-                path = "" if self._constrained else "unconstrained"
+                path = "unconstrained"
             if path:
                 self._plan = v
                 P = self.problem
