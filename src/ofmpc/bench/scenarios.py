@@ -253,7 +253,8 @@ def _mimo_signals(ny: int, nu: int, amplitude: float = 1.0):
     return ref, dist
 
 
-def mimo(channels: int = 4, N: int = 30, Nu: int = 10, group: str = "core") -> Scenario:
+def mimo(channels: int = 4, N: int = 30, Nu: int = 10, group: str = "core",
+         limits: bool = True) -> Scenario:
     """A square coupled MIMO ARX case (:func:`coupled_arx`) with ``du`` and ``u`` limits.
 
     Parameters
@@ -265,20 +266,26 @@ def mimo(channels: int = 4, N: int = 30, Nu: int = 10, group: str = "core") -> S
     group
         ``core`` (named ``mimo4``), or ``scaling`` for a point of the channel sweep
         (named ``scale-ch<channels>``).
+    limits
+        False: the same case without limits (``mimo4-free``: the unconstrained MIMO step
+        against its gain floor).
     """
     model, plant = coupled_arx(channels)
     ref, dist = _mimo_signals(channels, channels)
     name = "mimo4" if group == "core" else f"scale-ch{channels}"
+    if not limits:
+        name += "-free"
     return Scenario(
         name=name,
-        title=f"MIMO {channels}x{channels} ARX (n = 2), N = {N}, Nu = {Nu}, du and u limits",
+        title=f"MIMO {channels}x{channels} ARX (n = 2), N = {N}, Nu = {Nu}, "
+        + ("du and u limits" if limits else "no limits"),
         model=model,
         plant=plant,
         N=N,
         Nu=Nu,
         Qy=1.0,
         Qu=0.3,
-        limits=Limits(du_min=-0.3, du_max=0.3, u_min=-1.2, u_max=1.2),
+        limits=Limits(du_min=-0.3, du_max=0.3, u_min=-1.2, u_max=1.2) if limits else None,
         reference=ref,
         input_disturbance=dist,
         group=group,
@@ -341,6 +348,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "paper": lambda: paper(False),
     "paper-limits": lambda: paper(True),
     "mimo4": lambda: mimo(4),
+    "mimo4-free": lambda: mimo(4, limits=False),
     "overactuated": overactuated,
     "delay": delay,
 }
@@ -350,7 +358,7 @@ for _c in SCALING_CHANNELS:
     SCENARIOS[f"scale-ch{_c}"] = functools.partial(mimo, _c, N=20, Nu=5, group="scaling")
 
 GROUPS: dict[str, tuple[str, ...]] = {
-    "core": ("paper", "paper-limits", "mimo4", "overactuated", "delay"),
+    "core": ("paper", "paper-limits", "mimo4", "mimo4-free", "overactuated", "delay"),
     "scaling": tuple(f"scale-N{n}" for n in SCALING_N)
     + tuple(f"scale-ch{c}" for c in SCALING_CHANNELS),
 }

@@ -58,6 +58,7 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 #: Issue 11's targets: (scenario, backend, figure of ``floor``, limit, what it says).
 STEP_CORE_TARGETS = (
+    ("mimo4-free", "qr", "step_per_gain", 4.0, "unconstrained step <= {:g}x gain floor"),
     ("paper-limits", "daqp", "step_per_gain", 4.0, "median step <= {:g}x gain floor"),
     ("paper-limits", "daqp", "qp_step_per_bare", 2.5, "QP step <= {:g}x bare solver"),
     ("paper-limits", "daqp", "qp_step_p99_per_bare_p99", 3.0,
