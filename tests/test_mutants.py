@@ -20,10 +20,11 @@ import ofmpc
 from ofmpc import _stepping
 from ofmpc import controller as ctl
 from ofmpc.exceptions import MeasurementError
+from ofmpc.fastpath import FastPath
 from ofmpc.problem import Problem
 from ofmpc.refine import ActiveSetCheck, Verdict
 
-from . import test_faults, test_hostile, test_output_limits, test_soak
+from . import test_faults, test_hostile, test_output_limits, test_soak, test_step_core
 
 needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(),
                                 reason="the detectors use DAQP")
@@ -102,6 +103,15 @@ def _fingerprint_ignored(mp: pytest.MonkeyPatch) -> None:
                                                                               same_model=False))
 
 
+def _lean_test_accepts_every_plan(mp: pytest.MonkeyPatch) -> None:
+    fused = FastPath.fused_rows
+
+    def blind(self, cond_max=1e8):
+        out = fused(self, cond_max)
+        return None if out is None else (out[0], np.full(out[1].shape, np.inf))
+    mp.setattr(FastPath, "fused_rows", blind)
+
+
 MUTANTS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {
     "verification disabled": _no_verification,
     "time limit dropped": _time_limit_dropped,
@@ -113,6 +123,7 @@ MUTANTS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {
     "a rejected step changes the state": _rejected_step_changes_state,
     "data range and u_applied window dropped": _data_range_dropped,
     "restore() ignores the model fingerprint": _fingerprint_ignored,
+    "the lean routes' fast-path test accepts every plan": _lean_test_accepts_every_plan,
 }
 
 
@@ -138,6 +149,9 @@ DETECTORS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {
         test_faults.test_rejected_step_leaves_state_exactly_unchanged("mimo-limits")),
     "implausible inputs": lambda mp: (
         test_hostile.test_implausible_inputs_and_foreign_states_are_rejected()),
+    "lean routes = general route": lambda mp: (
+        test_step_core.test_the_siso_float_route_equals_the_array_route_in_both_forms(
+            "incremental", test_step_core.ROUTE_LIMITS)),
     "soak (60 000 steps)": _soak,
 }
 
@@ -196,7 +210,7 @@ def test_the_soak_alone_kills_most_mutants():
     assert rate >= SOAK_KILL_RATE
 
 
-#: Measured: 8 of 10.  The two the soak alone misses are killed by the targeted detectors:
+#: Measured: 9 of 11.  The two the soak alone misses are killed by the targeted detectors:
 #: the verification off needs a wrong solver (the soak's DAQP is right), and hold() not
 #: shifting the inputs changes nothing the soak compares (its plans stay feasible).
 SOAK_KILL_RATE = 0.8

@@ -181,22 +181,33 @@ def test_the_vector_and_general_routes_give_the_same_moves():
         assert lean.state()["history"].tolist() == before["history"].tolist()
 
 
+#: Limits of the route comparison: binding on part of the run (fast and QP steps).
+ROUTE_LIMITS = Limits(du_min=-0.05, du_max=0.05, u_min=-1.0, u_max=2.0, y_max=1.02)
+
+
 @pytest.mark.parametrize("form", ["incremental", "positional"])
-@pytest.mark.parametrize("limits", [None, Limits(du_min=-0.05, du_max=0.05, u_min=-1.0,
-                                                 u_max=2.0, y_max=1.02)])
+@pytest.mark.parametrize("limits", [None, ROUTE_LIMITS])
 def test_the_siso_float_route_equals_the_array_route_in_both_forms(form, limits):
     """Python floats (the scalar route where it applies) and (1,) arrays: the same moves,
-    paths and plans, bit for bit, in both forms, with and without limits."""
-    a, b = MPC(PAPER, N=10, Qu=0.3, form=form, limits=limits), MPC(
-        PAPER, N=10, Qu=0.3, form=form, limits=limits)
+    paths and plans, bit for bit, in both forms, with and without limits; lists (the
+    general route: back substitution, the fast-path test on the plan), from the same
+    state at every step, the same to rounding, on the same paths."""
+    a, b, c = (MPC(PAPER, N=10, Qu=0.3, form=form, limits=limits) for _ in range(3))
     y = y1 = u1 = 0.0  # the model as the plant (eq. (34)), a load of 0.01 on the output
-    for k in range(120):
-        w = 1.0 if k < 60 else -0.5
-        ua, ub = a.step(y, w), b.step(np.array([y]), np.array([w]))
+    paths = set()
+    for k in range(240):
+        w = 1.0 if k < 120 else -0.5
+        c.restore(a.state())  # rounding differences would add up in the input history
+        ua, ub, uc = a.step(y, w), b.step(np.array([y]), np.array([w])), c.step([y], [w])
         assert ua.tolist() == ub.tolist() and a.last.path == b.last.path, k
         assert a.last.z.tolist() == b.last.z.tolist()
+        np.testing.assert_allclose(ua, uc, rtol=1e-12, atol=1e-13, err_msg=str(k))
+        assert a.last.path == c.last.path, k
+        np.testing.assert_allclose(a.last.z, c.last.z, rtol=1e-10, atol=1e-12)
+        paths.add(a.last.path)
         u = float(ua[0])
         y, y1, u1 = 1.81 * y - 0.82 * y1 + 0.0047 * u + 0.0044 * u1 + 0.01, y, u
+    assert paths == ({"unconstrained"} if limits is None else {"fast", "qp"})
 
 
 def test_the_record_of_a_step_cannot_reach_into_the_controller():

@@ -89,7 +89,12 @@ class MPC(Configurable, Persistence, Stepping):
     explicit_gain
         Replace the per-step back substitution ``R1 z = c1`` by the precomputed explicit
         gain ``R1^{-1}`` (one matrix-vector product; the same plan to rounding).  Default
-        False: the paper's back substitution.
+        False: the paper's back substitution.  Either way, the lean routes (a SISO
+        controller fed floats or ``(1,)`` arrays, float vectors of shape ``(ny,)``) apply
+        the first move from the first rows of ``R1^{-1} K_c1`` (the back substitution
+        done once at set-up, :meth:`unconstrained_gain`) when ``cond(R1) <= 1e8``, and
+        form the rest of the plan only when it is read; the moves agree with the
+        per-step back substitution to rounding (``benchmarks/moves_replay.py``).
     """
 
     def __init__(
@@ -348,8 +353,9 @@ class MPC(Configurable, Persistence, Stepping):
 
         ``first_move=True``: its first ``nu`` rows, the law ``v_0 = F d`` applied as
         ``u_k = u_{k-1} + v_0`` (incremental form) or ``u_k = v_0`` (positional).  The
-        controller's own step applies the back substitution ``R1 v = K_c1 d`` (or, with
-        ``explicit_gain``, this product): the same plan to rounding.
+        controller's general route applies the back substitution ``R1 v = K_c1 d`` (or,
+        with ``explicit_gain``, this product), its lean routes the first rows of this
+        product: the same plan to rounding.
         """
         return self.fastpath.gain_matrix(first_move)
 
