@@ -241,3 +241,42 @@ def test_vectors_within_the_range_whose_square_sum_is_beyond_it_go_the_general_w
             with pytest.raises(MeasurementError, match="^y: "):
                 a.step(bad, np.zeros(3))
     assert a.state()["history"].tolist() == before["history"].tolist()
+
+
+@pytest.mark.parametrize("side", [1 - 1e-6, 1 + 1e-6])
+def test_the_scalar_routes_anchor_is_a_proof_and_no_more(side):
+    """The fast-path test of the scalar route skips the product when ``d`` is within the
+    last evaluated smallest slack ``s_a`` of that step's ``d_a`` (every scaled row moves
+    by at most ``max|d - d_a|``).  At the worst direction for the tightest row, data at
+    ``(1 - 1e-6) s_a`` are accepted without the product, and at ``(1 + 1e-6) s_a`` the row
+    is missed: that step is a QP, on the general route too."""
+    mpc = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
+    for _ in range(3):
+        mpc.step(0.0, 0.0)
+    assert mpc.last.path == "fast" and mpc._anchor is not None
+    d_a, s_a = mpc._anchor
+    Fs, cs = mpc._lean[2], mpc._lean[3]
+    i = int(np.argmin(cs - Fs @ d_a))
+    target = np.array(d_a) + side * s_a * np.sign(Fs[i])
+    o1 = mpc._lean[1]
+    hist = np.concatenate([target[2:o1], [target[o1 - 1]], target[o1:]])
+    twin = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
+    for c in (mpc, twin):
+        c.restore({**mpc.state(), "history": hist})
+    assert mpc._anchor == (d_a, s_a)  # a proof for any data: kept across restore
+    mpc.step(float(target[1]), float(target[0]))
+    twin.step([float(target[1])], [float(target[0])])
+    assert mpc.last.history.tolist()[: o1 - 1] == target[1:o1].tolist()  # the data built
+    expected = "fast" if side < 1 else "qp"
+    assert mpc.last.path == twin.last.path == expected
+
+
+def test_new_limits_drop_the_anchor():
+    """The anchor proves the rows it was evaluated on: new limits (new rows) drop it."""
+    mpc = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
+    mpc.step(0.0, 0.0)
+    assert mpc._anchor is not None
+    mpc.update_limits(Limits(du_min=-0.01, du_max=0.01))
+    assert mpc._anchor is None
+    mpc.step(0.0, 0.0)
+    assert mpc.last.path == "fast" and mpc._anchor is not None

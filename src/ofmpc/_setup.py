@@ -163,23 +163,32 @@ class Runtime:
 COND_MAX = 1e8
 
 
+#: Longest ``d`` for which the scalar route measures its distance to the last evaluated
+#: one on Python floats (beyond it, every step evaluates the limit rows).
+ANCHOR_MAX = 16
+
+
 def _lean(predictor: Any, P: ProblemData, fp: FastPath, K: np.ndarray,
           options: dict[str, Any], constrained: bool) -> tuple[Any, ...] | None:
-    """The scalar route's set-up: ``(k_1, o1, S, cx, lim1)`` (:meth:`Stepping._step1`).
+    """The scalar route's set-up (:meth:`Stepping._step1`).
+
+    ``(k_1, o1, F_s, c_s, lim1, anchored, data_range, limit_tol)``:
 
     ``k_1`` is the first row of the plan map as Python floats (``du_k = k_1 . d``), ``o1``
-    the slot of ``u_{k-1}`` in ``d``; with limits, ``(S, cx)`` is the fast-path test fused
-    with the first move (:meth:`FastPath.fused_rows`).  None where the route does not
-    apply: limits without the fast path (every step a QP), or an ``R1`` too
-    ill-conditioned to fuse.
+    the slot of ``u_{k-1}`` in ``d``; with limits, ``(F_s, c_s)`` are the fast-path rows
+    scaled to unit norm (:meth:`FastPath.scaled_rows`), ``anchored`` whether ``d`` is
+    short enough for the distance test.  None where the route does not apply: limits
+    without the fast path (every step a QP), or an ``R1`` too ill-conditioned to fuse.
     """
-    fused = None
+    rows = None
     if constrained:
-        fused = fp.fused_rows(COND_MAX) if options["fast_path"] else None
-        if fused is None:
+        rows = fp.scaled_rows(COND_MAX) if options["fast_path"] else None
+        if rows is None:
             return None
-    S, cx = fused if fused is not None else (None, None)
-    return (K[0].tolist(), predictor._o + 1, S, cx, P.lim1)
+    Fs, cs = rows if rows is not None else (None, None)
+    anchored = 1 + predictor.history_size <= ANCHOR_MAX
+    return (K[0].tolist(), predictor._o + 1, Fs, cs, P.lim1, anchored,
+            options["data_range"], options["limit_tol"])
 
 
 def _check_budget(chain: list[Backend], time_limit: float | None) -> None:

@@ -11,8 +11,8 @@ the history and keeps the record of the step.
 from __future__ import annotations
 
 import time
-from operator import mul
-from typing import Any, cast
+from operator import mul, sub
+from typing import Any
 
 import numpy as np
 from scipy.linalg.blas import ddot
@@ -37,6 +37,7 @@ class Stepping(QPSteps):
     _plan_v: np.ndarray | None
     _lean: tuple[Any, ...] | None
     _first: np.ndarray | None
+    _anchor: tuple[list[float], float] | None
     _fused: tuple[np.ndarray, np.ndarray] | None
     _primed: bool
     _constrained: bool
@@ -106,18 +107,20 @@ class Stepping(QPSteps):
         """:meth:`step` of a SISO controller called with floats: no arrays on the way.
 
         ``d = [w; y_k .. y_{k-n}; u_{k-1} ..]`` is a Python list; ``du_k = k_1 . d`` (the
-        first row of the plan map), or, with limits, one product ``S d`` gives ``du_k``
-        and every limit row of the unconstrained plan (:meth:`FastPath.fused_rows`).  The
-        first move is projected onto the hard limits, ``u_k = u_{k-1} + du_k``, and
-        ``u_k`` enters the history.  The plan itself is formed only when read (``last``,
-        a fallback, :meth:`hold`).  A plan that misses a limit goes to the QP ladder on
-        the array route.  Plausible data cannot fail here: the plan is proved finite at
-        set-up (:class:`~ofmpc._setup.Runtime`).
+        first row of the plan map).  With limits, the unconstrained plan meets every
+        limit row iff the smallest slack ``min(c_s - F_s d)`` of the rows scaled to unit
+        norm (:meth:`FastPath.scaled_rows`) is ``>= 0``; since each slack moves by at most
+        ``max|d' - d|`` between two data vectors, a step whose ``d`` is within the last
+        evaluated slack of that step's ``d`` (the anchor) meets them all without the
+        product (:meth:`_meets_rows`).  The first move is projected onto the hard limits,
+        ``u_k = u_{k-1} + du_k``, and ``u_k`` enters the history.  The plan itself is
+        formed only when read (``last``, a fallback, :meth:`hold`).  A plan that misses a
+        limit goes to the QP ladder on the array route.  Plausible data cannot fail here:
+        the plan is proved finite at set-up (:class:`~ofmpc._setup.Runtime`).
         """
-        rng = self._options["data_range"]
+        k1, o1, Fs, cs, lim1, anchored, rng, ltol = self._lean  # type: ignore[misc]
         if not (abs(y) <= rng and abs(w) <= rng):
             self._plausible(y, w, None)
-        k1, o1, S, cx, lim1 = cast(tuple, self._lean)  # set: the caller checked
         hl = self._dl
         if hl is None:
             hl = self._d_buf.tolist()
@@ -126,15 +129,16 @@ class Stepping(QPSteps):
         else:
             d = [w, *(y,) * (o1 - 1), *hl[o1:]]
         ts = time.perf_counter()
-        if S is None:
-            du = sum(map(mul, k1, d))
+        du = sum(map(mul, k1, d))
+        anchor = self._anchor
+        if Fs is None:
             path = "unconstrained"
-        else:
-            out = S.dot(d)
-            if not (out <= cx).all():  # a limit missed: the QP ladder, on arrays
-                return self._lean_qp(d, t0)
-            du = float(out[0])
+        elif anchor is not None and max(map(abs, map(sub, d, anchor[0]))) <= anchor[1]:
+            path = "fast"  # every slack >= s_a - max|d - d_a| >= 0 (_meets_rows)
+        elif self._meets_rows(d, Fs, cs, anchored):
             path = "fast"
+        else:  # a limit missed: the QP ladder, on arrays
+            return self._lean_qp(d, t0)
         solve_time = time.perf_counter() - ts
         up = d[o1]
         if lim1 is not None:
@@ -147,16 +151,32 @@ class Stepping(QPSteps):
         self.k = k + 1
         self._record = (k, u, du, None, Status.OPTIMAL, "solved", path, "qr", 0, solve_time,
                         time.perf_counter() - t0, 0.0, "configured", None, self.problem,
-                        d, None, None, self._options["limit_tol"])
+                        d, None, None, ltol)
         self._info = None
         return np.array((u,))
+
+    def _meets_rows(self, d: list[float], Fs: np.ndarray, cs: np.ndarray,
+                    anchored: bool) -> bool:
+        """The scalar route's fast-path test, evaluated: the plan of ``d`` meets every row.
+
+        :meth:`_step1` tests the anchor ``(d_a, s_a)`` first: the last data evaluated and
+        their smallest slack, kept while ``s_a >= 0``; every slack at ``d`` is at least
+        ``s_a - max|d - d_a|``.  This evaluation sets the anchor (when ``anchored``).
+        """
+        slack = float((cs - Fs.dot(d)).min())
+        if not slack >= 0.0:  # (NaN included)
+            self._anchor = None
+            return False
+        if anchored:
+            self._anchor = (d, slack)
+        return True
 
     def _lean_qp(self, d: list[float], t0: float) -> np.ndarray:
         """A scalar-route step whose unconstrained plan misses a limit: the array route."""
         self._d  # noqa: B018  (the buffer brought up to date: the committed data)
         dn = self._d_next
         dn[:] = d
-        o1 = cast(tuple, self._lean)[1]
+        o1 = self._lean[1]  # type: ignore[index]
         return self._finish(t0, dn, dn[1:], dn[:1], None, dn[o1 : o1 + 1].copy(),
                             self._options["time_limit"], True)
 

@@ -152,6 +152,7 @@ class MPC(Configurable, Persistence, Stepping):
         self._u_window, self._fingerprint = run.u_window, run.fingerprint
         self._finite_by_bound, self._yshape, self._lean, self._first, self._fused = (
             run.finite_by_bound, run.yshape, run.lean, run.first, run.fused)
+        self._anchor = None  # the scalar route's last evaluated limit rows (new rows now)
 
     # -- properties ---------------------------------------------------------------------
     @property

@@ -12,6 +12,12 @@ With limits present the plan is kept when it meets every limit with zero slacks:
 finite limit is a row of ``W v + E h <= c`` (the box, the hard rows whose bounds move
 with ``u_{k-1}``, which is part of ``h``, and the output rows whose bounds move with
 ``f = M h``).  Such a plan of the unconstrained problem is the QP optimum.
+
+The controller's lean routes (:mod:`ofmpc._stepping`) need the plan only when it is read:
+with ``K = R1^{-1} K_c1`` folded once, one product ``[K_1; W K + [0 E]] d`` gives the first
+move and every limit row at once (:meth:`FastPath.fused_rows`); the SISO route keeps the
+rows scaled to unit norm (:meth:`FastPath.scaled_rows`), whose smallest slack bounds how
+far the next data may move before any row can be missed.
 """
 
 from __future__ import annotations
@@ -155,6 +161,27 @@ class FastPath:
         F[:, P.ny :] += self.E  # d = [w; h]
         S = np.ascontiguousarray(np.vstack([K[: P.nu], F]))
         return S, np.concatenate([np.full(P.nu, np.inf), self.c])
+
+    def scaled_rows(self, cond_max: float = 1e8) -> tuple[np.ndarray, np.ndarray] | None:
+        """The limit rows of :meth:`fused_rows` scaled to unit 1-norm: ``(F_s, c_s)``.
+
+        Row ``i`` of ``F = W K + [0 E]`` holds at ``d`` iff ``c_s,i - F_s,i d >= 0``, and
+        that slack is a distance: it shrinks by at most ``max|d' - d|`` from ``d`` to any
+        ``d'``.  Rows with ``F_i = 0`` (constant) are dropped when they hold; None when one
+        cannot hold (no plan meets it: the QP decides every step), or as in
+        :meth:`fused_rows`.
+        """
+        fused = self.fused_rows(cond_max)
+        if fused is None:
+            return None
+        nu = self.data.predictor.nu
+        F, c = fused[0][nu:], fused[1][nu:]
+        norm = np.abs(F).sum(axis=1)
+        keep = norm > 0
+        if (c[~keep] < 0).any():
+            return None
+        return (np.ascontiguousarray(F[keep] / norm[keep, None]),
+                np.ascontiguousarray(c[keep] / norm[keep]))
 
     def gain_matrix(self, first_move: bool = False) -> np.ndarray:
         """``K = R1^{-1} K_c1`` of the plan ``v = K d`` (new); ``first_move``: first rows."""

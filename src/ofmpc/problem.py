@@ -296,9 +296,15 @@ def bounds1(up: float, dmin: float, dmax: float, umin: float,
 def project1(du0: float, up: float, dmin: float, dmax: float, umin: float,
              umax: float) -> float:
     """:meth:`ProblemData.project` of one input, on floats (same steps, same rounding)."""
-    lo, hi = max(dmin, umin - up), min(dmax, umax - up)
-    if lo <= hi:  # (bounds1 without a call: the common case)
-        return min(max(du0, lo), hi)
+    # max/min of bounds1 and of the clip, as comparisons (the builtins' choices exactly)
+    lo, hi = umin - up, umax - up
+    if not lo > dmin:
+        lo = dmin
+    if not hi < dmax:
+        hi = dmax
+    if lo <= hi:  # the common case
+        x = lo if lo > du0 else du0
+        return hi if hi < x else x
     lo, hi = bounds1(up, dmin, dmax, umin, umax)
     if lo > hi:  # beyond its range: the recovery move at the rate limit
         return hi if lo > 0 else lo
