@@ -7,8 +7,7 @@ so that a step whose active set proves right costs a few products.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs
@@ -18,10 +17,13 @@ if TYPE_CHECKING:
 
 __all__ = ["Verdict"]
 
+_NAN = float("nan")
+_FIELDS = ("z", "ok", "reason", "primal", "dual", "stationarity", "changes", "active",
+           "moved", "rows", "multipliers")
 
-@dataclass(frozen=True)
+
 class Verdict:
-    """Outcome of :meth:`ActiveSetCheck.refine`.
+    """Outcome of :meth:`ActiveSetCheck.refine` (read-only).
 
     Attributes
     ----------
@@ -46,19 +48,75 @@ class Verdict:
         ``max|z - x|`` relative to ``max(1, max|z|)``: how far the solver's point was from
         the verified optimum (0 for an exact solver; large for a wrong point whose active
         set happened to be right, which the check then corrects).
+
+    Notes
+    -----
+    A plan accepted from a kept map was judged by bounds that imply the tests (each
+    residual below ``tol`` before its scale is applied); its exact residuals, ``moved``
+    and ``multipliers`` are computed from the candidate's own vectors when first read.
     """
 
-    z: np.ndarray | None
-    ok: bool
-    reason: str
-    primal: float
-    dual: float
-    stationarity: float
-    changes: int
-    active: int
-    moved: float = float("nan")
-    rows: np.ndarray | None = None
-    multipliers: np.ndarray | None = None
+    __slots__ = ("_f", "_src")
+    _f: tuple[Any, ...]
+    _src: tuple[Any, ...] | None
+
+    def __init__(self, z: np.ndarray | None, ok: bool, reason: str, primal: float,
+                 dual: float, stationarity: float, changes: int, active: int,
+                 moved: float = _NAN, rows: np.ndarray | None = None,
+                 multipliers: np.ndarray | None = None) -> None:
+        object.__setattr__(self, "_f", (z, ok, reason, primal, dual, stationarity, changes,
+                                        active, moved, rows, multipliers))
+        object.__setattr__(self, "_src", None)
+
+    @classmethod
+    def _of_map(cls, made: _Map, z: np.ndarray, src: tuple[Any, ...]) -> Verdict:
+        """An accepted plan of the map ``made``; its residuals computed when first read."""
+        self = object.__new__(cls)
+        object.__setattr__(self, "_f", (z, True, "", None, None, None, 0, made.A.size,
+                                        None, made.rows, None))
+        object.__setattr__(self, "_src", (made, *src))
+        return self
+
+    def _get(self, i: int) -> Any:
+        if self._src is not None:
+            object.__setattr__(self, "_f", self._src[0].residuals(self._f, *self._src[1:]))
+            object.__setattr__(self, "_src", None)
+        return self._f[i]
+
+    z = property(lambda self: self._f[0], doc="The refined plan (None when rejected).")
+    ok = property(lambda self: self._f[1], doc="The plan satisfies the KKT conditions.")
+    reason = property(lambda self: self._f[2], doc="Why it was rejected.")
+    primal = property(lambda self: self._get(3), doc="Largest relative primal violation.")
+    dual = property(lambda self: self._get(4), doc="Largest relative wrong-sign multiplier.")
+    stationarity = property(lambda self: self._get(5), doc="Relative stationarity residual.")
+    changes = property(lambda self: self._f[6], doc="Active-set corrections needed.")
+    active = property(lambda self: self._f[7], doc="Number of active rows.")
+    moved = property(lambda self: self._get(8), doc="How far the solver's point was.")
+    rows = property(lambda self: self._f[9], doc="The active rows of the accepted plan.")
+    multipliers = property(lambda self: self._get(10), doc="Their multipliers.")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"Verdict is read-only: cannot set {name!r}")
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Verdict):
+            return NotImplemented
+        return all(_same(getattr(self, k), getattr(other, k)) for k in _FIELDS)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (Verdict, tuple(getattr(self, k) for k in _FIELDS))
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{k}={getattr(self, k)!r}" for k in _FIELDS)
+        return f"Verdict({inner})"
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return a is b or (a is not None and b is not None and np.array_equal(a, b))
+    return bool(a == b) or (a != a and b != b)  # NaN equals NaN here
 
 
 _MAX = np.maximum.reduce
@@ -78,25 +136,36 @@ class _Map:
 
     With ``t = L^{-1} g``, ``Y = L^{-1} C_A^T`` and ``S = Y^T Y`` (:meth:`ActiveSetCheck._solve`):
     ``lambda = -S^{-1} (d + Y^T t)`` and ``z = -L^{-T} (t + Y lambda)``, so
-    ``[z; lambda] = K [g; d]`` with ``K`` computed once per active set.  Its candidate is
-    judged by the same primal, dual and stationarity tests as the general way.
+    ``[z; lambda] = K [g; d]`` with ``K`` computed once per active set.  Signs are folded
+    in, exactly (each factor is +-1): the columns of ``d`` read the step's signed bounds
+    ``sb = [hi; -lo]`` (:meth:`ActiveSetCheck.refine`), and the rows of ``lambda`` give
+    ``w lambda`` (``w = -1`` at a lower bound, else 1), so a right sign is ``w lambda >= 0``;
+    ``HRA = [H, C_A^T diag(w)]`` gives the candidate's stationarity residual
+    ``H z + C_A^T lambda + g`` in one product.  The candidate is judged by the same
+    primal, dual and stationarity tests as the general way, on its own vectors.
     """
 
-    __slots__ = ("K", "gd", "take", "wsign", "RAT", "A", "rows", "nz", "nbytes")
+    __slots__ = ("K", "idx", "HRA", "signed", "w", "A", "rows", "nz", "nbytes")
 
-    def __init__(self, K: np.ndarray, take: np.ndarray, wsign: np.ndarray, RAT: np.ndarray,
-                 A: np.ndarray, rows: np.ndarray) -> None:
-        self.K, self.take, self.wsign, self.RAT, self.A, self.rows = K, take, wsign, RAT, A, rows
-        self.nz = K.shape[1] - A.size
-        self.gd = np.empty(K.shape[1])
-        self.nbytes = K.nbytes + RAT.nbytes
+    def __init__(self, K: np.ndarray, idx: np.ndarray, HRA: np.ndarray,
+                 signed: np.ndarray | None, w: np.ndarray, A: np.ndarray,
+                 rows: np.ndarray) -> None:
+        self.K, self.idx, self.HRA, self.signed, self.w = K, idx, HRA, signed, w
+        self.A, self.rows = A, rows
+        self.nz = HRA.shape[0]
+        self.nbytes = K.nbytes + HRA.nbytes
 
     @classmethod
     def build(cls, check: ActiveSetCheck, side: np.ndarray) -> _Map | None:
+        """The map of the active set ``side`` (+1 upper, -1 lower, 2 equality, 0 inactive).
+
+        None when its system is ill-conditioned: that set always goes the general way.
+        """
         A = np.nonzero(side)[0]
         sA = side[A]
         nr = check.rows.shape[0]
         Hinv = check._Hinv
+        nz = Hinv.shape[0]
         if A.size:
             # with P_A = H^{-1} C_A^T: S = C_A H^{-1} C_A^T = Y^T Y, a block of the
             # precomputed C H^{-1} C^T; lambda = -S^{-1} (d + P_A^T g), z = -H^{-1} g - P_A lambda
@@ -113,7 +182,6 @@ class _Map:
                 return None
             PA = check._HinvRT[:, A]
             PS = PA @ Sinv
-            nz = Hinv.shape[0]
             K = np.empty((nz + A.size, nz + A.size))
             np.subtract(PS @ PA.T, Hinv, out=K[:nz, :nz])
             K[:nz, nz:] = PS
@@ -123,38 +191,76 @@ class _Map:
             K = -Hinv
         if not np.isfinite(K).all():
             return None
-        # d: the active bound of each row, the lower one where only it is met
+        # d: the active bound of each row, the lower one where only it is met; read
+        # from sb = [hi; -lo], so the lower ones' columns change sign
         take = np.where(sA == -1, nr + A, A)
-        wsign = np.where(sA == 1, -1.0, np.where(sA == -1, 1.0, 0.0))
-        RAT = np.ascontiguousarray(check.rows[A].T)
+        K[:, nz:] *= np.where(sA == -1, -1.0, 1.0)
+        w = np.where(sA == -1, -1.0, 1.0)
+        K[nz:] *= w[:, None]
+        HRA = np.hstack([check.H, check.rows[A].T * w])
+        free = sA == 2
+        signed = np.flatnonzero(~free) if free.any() else None
         rows = A - check.nb
         rows.flags.writeable = False  # shared by the verdicts of this set
-        return cls(np.ascontiguousarray(K), take, wsign, RAT, A, rows)
+        idx = np.concatenate([np.arange(nz), nz + take])
+        return cls(np.ascontiguousarray(K), idx, np.ascontiguousarray(HRA), signed, w, A,
+                   rows)
 
-    def verdict(self, check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, b: np.ndarray,
-                scale: np.ndarray) -> Verdict | None:
-        """The accepted candidate of this set, or None (then the general way decides)."""
-        nz, gd, tol = self.nz, self.gd, check.tol
-        gd[:nz] = g
-        gd[nz:] = b.reshape(-1)[self.take]
-        out = self.K @ gd
-        z, lam = out[:nz], out[nz:]
-        rh = check._RH @ z
-        nr = check.rows.shape[0]
-        v = rh[:nr] - b
-        v *= check._sgn
-        v /= scale  # [(rz - hi)/shi; (lo - rz)/slo]
-        primal = max(_MAX(v, axis=None, initial=0.0), 0.0)
-        gscale = max(1.0, _MAX(np.abs(g), initial=0.0))
-        dual = max(_MAX(self.wsign * lam, initial=0.0) / gscale, 0.0)
-        if primal > tol or dual > tol:
+    def verdict(self, check: ActiveSetCheck, E: np.ndarray, x: np.ndarray) -> Verdict | None:
+        """The accepted candidate of this set, or None (then the general way decides).
+
+        ``E = [g; sb]`` (:meth:`ActiveSetCheck.refine`).  Each test first compares the
+        unscaled residual with ``tol`` (every scale is at least 1, so passing it passes
+        the test); only a candidate that fails that bound is judged by the scaled test.
+        """
+        nz, tol = self.nz, check.tol
+        out = self.K.dot(E.take(self.idx))
+        z = out[:nz]
+        v = check._Rs.dot(z)
+        v -= E[nz:]  # [rz - hi; lo - rz]
+        if not v[v.argmax()] <= tol and not self._primal(E, v) <= tol:
             return None
-        Hz = rh[nr:]
-        grad = Hz + g
-        grad += self.RAT @ lam
-        stat = _MAX(np.abs(grad), initial=0.0) / max(gscale, _MAX(np.abs(Hz), initial=0.0))
-        if stat > tol:
+        lw = out[nz:]
+        s = lw if self.signed is None else lw.take(self.signed)
+        if s.size and not -s[s.argmin()] <= tol and not self._dual(E, s) <= tol:
             return None
-        moved = _MAX(np.abs(z - x), initial=0.0) / max(1.0, _MAX(np.abs(z), initial=0.0))
-        return Verdict(z, True, "", float(primal), float(dual), float(stat), 0, self.A.size,
-                       float(moved), self.rows, lam)
+        grad = self.HRA.dot(out)
+        grad += E[:nz]
+        if not grad.dot(grad) <= tol * tol and not self._stationarity(check.H, E, z,
+                                                                     grad) <= tol:
+            return None
+        return Verdict._of_map(self, z.copy(), (check.H, E, out, v, grad, x))
+
+    @staticmethod
+    def _primal(E: np.ndarray, v: np.ndarray) -> float:
+        nz = E.size - v.size
+        scale = np.clip(np.abs(E[nz:]), 1.0, 1e300)
+        p = float(_MAX(v / scale, initial=0.0))
+        return p if np.isfinite(v).all() else float("inf")
+
+    def _dual(self, E: np.ndarray, s: np.ndarray) -> float:
+        gscale = max(1.0, float(_MAX(np.abs(E[: self.nz]), initial=0.0)))
+        return max(float(_MAX(-s, initial=0.0)) / gscale, 0.0)
+
+    def _stationarity(self, H: np.ndarray, E: np.ndarray, z: np.ndarray,
+                      grad: np.ndarray) -> float:
+        gscale = max(1.0, float(_MAX(np.abs(E[: self.nz]), initial=0.0)))
+        Hz = H @ z
+        stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
+            gscale, float(_MAX(np.abs(Hz), initial=0.0)))
+        return stat if np.isfinite(grad).all() else float("inf")
+
+    def residuals(self, f: tuple[Any, ...], H: np.ndarray, E: np.ndarray, out: np.ndarray,
+                  v: np.ndarray, grad: np.ndarray, x: np.ndarray) -> tuple[Any, ...]:
+        """The fields ``f`` of an accepted :class:`Verdict` with its residuals filled in.
+
+        From the candidate's own vectors kept at the check (``out = [z; w lambda]``,
+        ``v``, ``grad``; ``x`` the solver's point).
+        """
+        nz = self.nz
+        z, lw = out[:nz], out[nz:]
+        s = lw if self.signed is None else lw.take(self.signed)
+        moved = float(_MAX(np.abs(z - x), initial=0.0)) / max(
+            1.0, float(_MAX(np.abs(z), initial=0.0)))
+        return (f[0], f[1], f[2], max(self._primal(E, v), 0.0), self._dual(E, s),
+                self._stationarity(H, E, z, grad), f[6], f[7], moved, f[9], self.w * lw)

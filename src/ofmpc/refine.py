@@ -80,13 +80,14 @@ class ActiveSetCheck:
         self.W = np.ascontiguousarray(
             scipy.linalg.solve_triangular(L, self.rows.T, lower=True))  # L^{-1} C^T
         self.tol, self.active_tol, self.max_changes = tol, active_tol, max_changes
-        nr = self.rows.shape[0]
-        # per-step scratch: the bounds of every row as [hi; lo] (box part constant), and
-        # the rows and H stacked for one product per candidate
-        self._b = np.empty((2, nr))
-        self._b[0, : self.nb], self._b[1, : self.nb] = self._ub, self._lb
+        # per step, E = [g; sb] with the signed bounds sb = [hi; -lo] of every row (box
+        # rows first, their part constant): gap = sb - Rs x >= 0 is each row's distance
+        # to its bound, Rs z - sb <= 0 a candidate's primal feasibility
+        self._Rs = np.ascontiguousarray(np.vstack([self.rows, -self.rows]))
+        self._ubox, self._nlbox = self._ub.copy(), -self._lb
+        self._eqbox = self._lb == self._ub
         self._sgn = np.array([[1.0], [-1.0]])
-        self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
+        self._athr = active_tol * 1e300
         Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
         self._Hinv = Linv.T @ Linv  # H^{-1}, for the maps of the active sets
         self._HinvRT = np.ascontiguousarray(self._Hinv @ self.rows.T)
@@ -114,20 +115,23 @@ class ActiveSetCheck:
         Any candidate the map gives that fails a check goes the general way below, which
         gives the same answer as without the map (to rounding).
         """
-        b, nb = self._b, self.nb
-        b[0, nb:] = u
-        b[1, nb:] = l
-        # max(1, |bound|); an infinite bound's 1e300 acts as 1 does: its distance is inf
-        scale = np.abs(b)
-        np.maximum(scale, 1.0, out=scale)
-        np.minimum(scale, 1e300, out=scale)
-        gap = b - self.rows @ x
-        gap *= self._sgn
-        act = gap <= self.active_tol * scale  # [hi - r; r - lo] <= active_tol * scale
-        equal = b[0] == b[1]
-        verdict = self._mapped(act, equal, x, g, b, scale)
+        E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
+        sb = E[g.size :]
+        gap = sb - self._Rs.dot(x)  # [hi - r; r - lo]
+        thr = np.abs(sb)  # active_tol * max(1, |bound|), an infinite one's as 1e300's
+        thr *= self.active_tol
+        np.maximum(thr, self.active_tol, out=thr)
+        np.minimum(thr, self._athr, out=thr)
+        act = gap <= thr
+        eq = l == u
+        verdict = self._mapped(act, eq, E, x)
         if verdict is not None:
             return verdict
+        nr = self.rows.shape[0]
+        act = act.reshape(2, nr)
+        b = sb.reshape(2, nr) * self._sgn  # [hi; lo]
+        scale = np.clip(np.abs(b), 1.0, 1e300)
+        equal = np.concatenate((self._eqbox, eq))
         lo, hi, slo, shi = b[1], b[0], scale[1], scale[0]
         t, info = dtrtrs(self.L, g, lower=1)
         if info != 0:
@@ -145,7 +149,7 @@ class ActiveSetCheck:
             small = 1e-9 * gscale
             by_dual = np.array([y > small, y < -small])
             if not (by_dual == act).all():
-                verdict = self._mapped(by_dual, equal, x, g, b, scale)
+                verdict = self._mapped(by_dual.reshape(-1), eq, E, x)
                 if verdict is not None:
                     return verdict
                 side_d = np.where(equal, 2, np.where(by_dual[0], 1, np.where(by_dual[1], -1, 0)))
@@ -175,12 +179,15 @@ class ActiveSetCheck:
         out = np.concatenate([y_box[self._box], y_rows])
         return out if np.isfinite(out).all() else None
 
-    def _mapped(self, act: np.ndarray, equal: np.ndarray, x: np.ndarray, g: np.ndarray,
-                b: np.ndarray, scale: np.ndarray) -> Verdict | None:
-        """The verdict of the kept map of this active set, when it proves optimal."""
+    def _mapped(self, act: np.ndarray, eq: np.ndarray, E: np.ndarray,
+                x: np.ndarray) -> Verdict | None:
+        """The verdict of the kept map of the active set ``act``, when it proves optimal.
+
+        ``eq``: the rows of ``C`` with equal bounds this step.
+        """
         if not self.use_maps:
             return None
-        key = act.tobytes() + equal.tobytes()
+        key = act.tobytes() + eq.tobytes()
         cached = self._maps.get(key)
         if cached is None:  # a set met once is not worth a map (large N meets many)
             self._seen[key] = self._seen.get(key, 0) + 1
@@ -188,10 +195,10 @@ class ActiveSetCheck:
                 return None
             if len(self._seen) > _SEEN_MAX:
                 self._seen.clear()
-            cached = self._map(act, equal)
+            cached = self._map(act, eq, key)
             if cached is None:
                 return None
-        return cached.verdict(self, x, g, b, scale)
+        return cached.verdict(self, E, x)
 
     def _search(self, side: np.ndarray, t: np.ndarray, x: np.ndarray, g: np.ndarray,
                 lo: np.ndarray, hi: np.ndarray, slo: np.ndarray, shi: np.ndarray,
@@ -244,17 +251,19 @@ class ActiveSetCheck:
                 side[A[int(np.argmax(wrong))]] = 0
         return None, last, side
 
-    def _map(self, act: np.ndarray, equal: np.ndarray) -> _Map | None:
-        """The affine map of the active set ``(act, equal)``, kept for later steps.
+    def _map(self, act: np.ndarray, eq: np.ndarray, key: bytes) -> _Map | None:
+        """The affine map of the active set ``(act, eq)``, kept for later steps.
 
         None when its system is ill-conditioned: that set always goes the general way.
         """
+        act = act.reshape(2, -1)
+        equal = np.concatenate((self._eqbox, eq))
         side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
         made = _Map.build(self, side)
         if self._map_bytes > _MAP_BUDGET:  # a bounded memory: start afresh
             self._maps.clear()
             self._map_bytes = 0
-        self._maps[act.tobytes() + equal.tobytes()] = made
+        self._maps[key] = made
         self._map_bytes += 0 if made is None else made.nbytes
         return made
 
