@@ -3,7 +3,7 @@
 Runs a scenario's closed loop with the controller's internal calls wrapped by timers (the
 layers of DESIGN.md: ``FastPath.plan`` / ``meets_limits``, ``StepWorkspace.fill`` /
 ``data_scale`` / ``violation``, ``ProblemData.first_move_bounds``, the backend's
-``solve_trusted``, the optimality check ``refine``, ``MPC._shifted``, ``Predictor.measure``
+``solve_trusted`` / ``solve_lean``, the optimality check ``refine``, ``MPC._shifted``, ``Predictor.measure``
 / ``push_input``, ``MPC._plan_of`` and the SISO float route ``MPC._step1`` as wholes),
 then prints the median of each part over the steps of each path (unconstrained, fast,
 QP) next to the median whole step.  Each wrapper adds about 0.2 us to the step it is in;
@@ -34,6 +34,7 @@ PARTS = (
     ("workspace", "fill", "QP vectors fill (g = K_g d, l, u)"),
     ("problem", "first_move_bounds", "recovery test first_move_bounds"),
     ("qp", "solve_trusted", "backend solve_trusted (the library's own vectors)"),
+    ("qp", "solve_lean", "backend solve_lean (the ladder's: a usable point as a tuple)"),
     ("workspace", "data_scale", "data scale of the QP (scaled solve or not)"),
     ("check", "refine", "optimality check refine (KKT on the active set)"),
     ("workspace", "violation", "verification violation(x)"),

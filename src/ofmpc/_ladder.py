@@ -104,15 +104,15 @@ class QPSteps:
                 warm = None
                 if self._options["warm_start"] and backend.supports_warm_start:
                     warm = self._warm(D.nz, D.nv)
-                sol = scaled_solve(backend, ws, warm, budget)
-                solve_time += sol.solve_time
+                res = scaled_solve(backend, ws, warm, budget)
                 t_check = time.perf_counter()
-                verdict, status, why = _verify(rung, sol)
+                verdict, status, why, iterations, seconds, x = _verify(rung, res)
                 self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
+                solve_time += seconds
                 if verdict is None:
                     failures.append(f"{backend.name}: {why}")
                     if rung is self._rungs[0]:  # the rejected point, for last.violation
-                        point = sol.x if sol.candidate is None else sol.candidate
+                        point = x
                     continue
                 z = cast(np.ndarray, verdict.z)
                 self._plan = z[: D.nv].copy()
@@ -126,7 +126,7 @@ class QPSteps:
                     why = (f"inputs {np.flatnonzero(out).tolist()} recover at the rate limit; "
                            f"the others optimised: {why}")
                 accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=why,
-                                    iterations=sol.iterations, solve_time=sol.solve_time)
+                                    iterations=iterations, solve_time=seconds)
                 return Outcome(z, accepted, path, backend.name, D, rung.name, None,
                                solve_time, 0.0, verdict)
         return self._fallback(u_prev, _failed(status, failures, point), solve_time)
@@ -190,29 +190,41 @@ class QPSteps:
         return Outcome(z, sol, "recovery", "", P, "", None, 0.0)
 
 
-def _verify(rung: Rung, sol: Solution) -> tuple[Any, Status, str]:
-    """Judge the solver's point: ``(verdict, status, text)``.
+def _verify(rung: Rung, res: Solution | tuple[Any, ...]) -> tuple[Any, ...]:
+    """Judge the solver's answer ``res``: ``(verdict, status, text, iterations, seconds, x)``.
 
-    The verdict when the solver's point (or, stopped at its iteration limit, its last
-    iterate) proves optimal, else None with the status to report and why.
+    ``res``: a :class:`Solution`, or the tuple of a finite OPTIMAL / INACCURATE point
+    (:meth:`Backend.solve_lean`).  The verdict when the solver's point (or, stopped at its
+    iteration limit, its last iterate) proves optimal, else None with the status to
+    report and why; ``x`` is the point judged (the rejected point of a failure).
     """
-    D, ws, raw = rung.data, rung.workspace, sol.raw_status
-    if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
-        x, status = sol.x, Status.INACCURATE
-    elif sol.status is Status.ITERATION_LIMIT and sol.candidate is not None:
-        x, status, raw = sol.candidate, sol.status, f"{raw} (last iterate)"
+    if type(res) is tuple:
+        x, _, raw, iterations, seconds, y_box, y_rows = res
+        status = Status.INACCURATE
     else:
-        return None, sol.status, raw
-    if x.shape != (D.nz,) or not np.isfinite(x).all():
-        return None, status, f"{raw} (verification: the plan is not a finite vector)"
-    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (sol.y_box, sol.y_rows))
+        sol = cast(Solution, res)
+        raw, iterations, seconds = sol.raw_status, sol.iterations, sol.solve_time
+        x = sol.x if sol.candidate is None else sol.candidate
+        if sol.status is Status.OPTIMAL or sol.status is Status.INACCURATE:
+            status = Status.INACCURATE
+        elif sol.status is Status.ITERATION_LIMIT and sol.candidate is not None:
+            status, raw = sol.status, f"{raw} (last iterate)"
+        else:
+            return None, sol.status, raw, iterations, seconds, x
+        if x.shape != (rung.data.nz,) or not np.isfinite(x).all():
+            return (None, status, f"{raw} (verification: the plan is not a finite vector)",
+                    iterations, seconds, x)
+        y_box, y_rows = sol.y_box, sol.y_rows
+    ws = rung.workspace
+    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (y_box, y_rows))
     if not verdict.ok:
-        return None, status, f"{raw}; optimality check: {verdict.reason}"
-    return verdict, Status.OPTIMAL, raw
+        return (None, status, f"{raw}; optimality check: {verdict.reason}", iterations,
+                seconds, x)
+    return verdict, Status.OPTIMAL, raw, iterations, seconds, x
 
 
 def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
-                 budget: float | None) -> Solution:
+                 budget: float | None) -> Solution | tuple[Any, ...]:
     """Solve this step's QP, in scaled units when its data are large.
 
     With ``z = s zs`` the QP ``min 1/2 z'Hz + g'z, l <= Cz <= u, lb <= z <= ub`` is
@@ -221,11 +233,12 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
     QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
     them.  The point (and a stopped solve's last iterate) comes back in the QP's units.
+    Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
     """
     D = ws.data
     size = ws.data_scale()
     if not size > SCALE_FROM:  # the vectors are the library's own: the trusted entry
-        return backend.solve_trusted(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
+        return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
     s = 2.0 ** math.frexp(size)[1]
     sol = backend.solve_trusted(ws.g / s, ws.l / s, ws.u / s, D.lb / s, D.ub / s,
                                 None if warm is None else warm / s, budget)

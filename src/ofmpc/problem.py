@@ -319,7 +319,8 @@ class StepWorkspace:
         self.g, self.lu = buf[:nz], buf[nz:]
         self.l, self.u = self.lu[:m], self.lu[m:]
         # g and the finite row bounds: their indices in [g; l; u] are fixed (data_scale)
-        self._finite = np.flatnonzero(np.isfinite(buf))
+        finite = np.isfinite(buf)
+        self._finite = None if finite.all() else np.flatnonzero(finite)
         self._c = {soft: np.concatenate([data.checks_all[3] if soft else data.checks_hard[3],
                                          np.zeros((data.checks_all if soft
                                                    else data.checks_hard)[1].size)])
@@ -363,9 +364,15 @@ class StepWorkspace:
                 self.l[rows] = np.minimum(self.l[rows], move[c])
 
     def data_scale(self) -> float:
-        """The largest magnitude among this step's ``g`` and finite bounds."""
-        inner = np.abs(self._buf.take(self._finite)).max(initial=0.0)
-        return max(float(inner), self.data.box_scale)
+        """The largest magnitude among this step's ``g`` and finite bounds.
+
+        ``max(max v, -min v)`` (NaN when one is): two index searches instead of a
+        reduction over ``|v|``.
+        """
+        v = self._buf if self._finite is None else self._buf.take(self._finite)
+        if not v.size:
+            return self.data.box_scale
+        return max(max(float(v[v.argmax()]), -float(v[v.argmin()])), self.data.box_scale)
 
     def violation(self, z: np.ndarray, tol: float = 0.0, soft: bool = True) -> float:
         """Largest violation of this step's limits by ``z`` beyond ``tol``.

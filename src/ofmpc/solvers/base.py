@@ -247,6 +247,19 @@ class Backend(ABC):
         """
         return self.solve(g, l, u, lb, ub, warm_start=warm_start, time_limit=time_limit)
 
+    def solve_lean(self, g: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741
+                   lb: np.ndarray, ub: np.ndarray, warm_start: np.ndarray | None = None,
+                   time_limit: float | None = None) -> Solution | tuple[Any, ...]:
+        """:meth:`solve_trusted` for a caller that verifies a usable point itself.
+
+        The controller's ladder: when the solver returns a finite point with status
+        OPTIMAL or INACCURATE (and ``verify`` is off), a backend with a lean route returns
+        the tuple ``(x, status, raw_status, iterations, solve_time, y_box, y_rows)``
+        instead of a :class:`Solution`; every other outcome is the :class:`Solution` of
+        :meth:`solve_trusted`, by its rules.  This default is :meth:`solve_trusted`.
+        """
+        return self.solve_trusted(g, l, u, lb, ub, warm_start, time_limit)
+
     def _lean(self, x: Any, status: Status, raw: str, iterations: int, t: float,
               step: tuple[Any, ...], y_rows: Any = None, y_box: Any = None) -> Solution:
         """The :class:`Solution` of a trusted solve (:meth:`solve_trusted`).

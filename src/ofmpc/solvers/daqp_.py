@@ -28,6 +28,7 @@ DAQP after 32 iterations): a solve that needs fewer finishes, OPTIMAL, despite a
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -57,6 +58,9 @@ _STATUS = {
     -7: (Status.TIME_LIMIT, "time limit"),
     -8: (Status.ERROR, "unsupported problem"),
 }
+
+#: The status and raw text of each documented exit flag.
+_RAW = {flag: (status, f"{text} (exitflag {flag})") for flag, (status, text) in _STATUS.items()}
 
 
 class DAQPBackend(Backend):
@@ -99,6 +103,7 @@ class DAQPBackend(Backend):
         self._n, self._m = n, m
         self._bu = np.empty(n + m)
         self._bl = np.empty(n + m)
+        self._box: tuple[Any, Any] = (None, None)
         self._fill(qp.u, qp.ub, qp.l, qp.lb)
         self._sense0 = np.zeros(n + m, dtype=np.intc)
         self._reset = False
@@ -121,10 +126,18 @@ class DAQPBackend(Backend):
         return 0.0 if limit is None else float(limit)  # DAQP: 0 means no limit
 
     def _fill(self, u: Any, ub: Any, l: Any, lb: Any) -> None:  # noqa: E741
+        """``bupper = [ub; u]``, ``blower = [lb; l]``.
+
+        The box part is not copied again for the same read-only ``ub``, ``lb`` as the
+        last call's (the controller's constant ones).
+        """
         n = self._n
-        self._bu[:n] = ub
+        if ub is not self._box[0] or lb is not self._box[1]:
+            self._bu[:n] = ub
+            self._bl[:n] = lb
+            kept = all(isinstance(b, np.ndarray) and not b.flags.writeable for b in (ub, lb))
+            self._box = (ub, lb) if kept else (None, None)
         self._bu[n:] = u
-        self._bl[:n] = lb
         self._bl[n:] = l
 
     def _solve(self, g, l, u, lb, ub, warm_start, time_limit) -> Solution:  # noqa: E741
@@ -145,16 +158,27 @@ class DAQPBackend(Backend):
 
         Goes the way of :meth:`solve` before :meth:`setup` and with ``verify`` on.
         """
+        out = self.solve_lean(g, l, u, lb, ub, warm_start, time_limit)
+        if type(out) is not tuple:
+            return out
+        x, status, text, iterations, t, y_box, y_rows = out
+        return Solution(x, status, text, iterations, solve_time=t, y_rows=y_rows, y_box=y_box)
+
+    def solve_lean(self, g, l, u, lb, ub, warm_start=None, time_limit=None) -> Any:  # noqa: E741
+        """:meth:`Backend.solve_lean`: a finite OPTIMAL / INACCURATE point as a tuple."""
         if self.qp is None or self.verify:
             return self.solve(g, l, u, lb, ub, warm_start=warm_start, time_limit=time_limit)
         t0 = time.perf_counter()
         out = self._run(g, l, u, lb, ub, time_limit, t0)
-        if isinstance(out, Solution):
+        if type(out) is not tuple:
             return out
         x, status, text, iterations, t, lam = out
         n = self._n
-        return self._lean(x, status, text, iterations, t, (g, l, u, lb, ub),
-                          None if lam is None else lam[n:], None if lam is None else lam[:n])
+        y_rows, y_box = (None, None) if lam is None else (lam[n:], lam[:n])
+        if ((status is Status.OPTIMAL or status is Status.INACCURATE)
+                and x.shape == (n,) and math.isfinite(x.dot(x))):
+            return x, status, text, iterations, t, y_box, y_rows
+        return self._lean(x, status, text, iterations, t, (g, l, u, lb, ub), y_rows, y_box)
 
     def _run(self, g, l, u, lb, ub, time_limit, t0) -> Any:  # noqa: E741
         """Update and solve.
@@ -185,10 +209,11 @@ class DAQPBackend(Backend):
         t = time.perf_counter() - t0
         # a flag outside the documented list (4 was seen on data of 1e100): positive ones
         # are DAQP's successes, so the point goes to the caller's check as inaccurate
-        status, text = _STATUS.get(int(exitflag), (
-            Status.INACCURATE if exitflag > 0 else Status.ERROR, "undocumented exit flag"))
-        if exitflag < 0:
+        flag = int(exitflag)
+        status, text = _RAW.get(flag) or (
+            Status.INACCURATE if flag > 0 else Status.ERROR,
+            f"undocumented exit flag (exitflag {flag})")
+        if flag < 0:
             self._reset = True
-        lam = info.get("lam") if exitflag > 0 else None  # -1: no certificate (see above)
-        return (x, status, f"{text} (exitflag {int(exitflag)})",
-                int(info.get("iterations", 0)), t, lam)
+        lam = info.get("lam") if flag > 0 else None  # -1: no certificate (see above)
+        return x, status, text, int(info.get("iterations", 0)), t, lam
