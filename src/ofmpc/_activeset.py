@@ -235,8 +235,8 @@ class _Map:
     def _primal(E: np.ndarray, v: np.ndarray) -> float:
         nz = E.size - v.size
         scale = np.clip(np.abs(E[nz:]), 1.0, 1e300)
-        p = float(_MAX(v / scale, initial=0.0))
-        return p if np.isfinite(v).all() else float("inf")
+        p = float(_MAX(v / scale, initial=0.0))  # -inf at an infinite bound; NaN: rejected
+        return p if p == p else float("inf")
 
     def _dual(self, E: np.ndarray, s: np.ndarray) -> float:
         gscale = max(1.0, float(_MAX(np.abs(E[: self.nz]), initial=0.0)))
