@@ -6,9 +6,10 @@ layers of DESIGN.md: ``FastPath.plan`` / ``meets_limits``, ``StepWorkspace.fill`
 ``solve_trusted`` / ``solve_lean``, the optimality check ``refine``, ``MPC._shifted``,
 ``Predictor.measure`` / ``push_input``, ``MPC._plan_of`` and the SISO float route
 ``MPC._step1`` as wholes), then prints the median of each part over the steps of each
-path (unconstrained, fast, QP) next to the median whole step.  Each wrapper adds about 0.2 us to the step it is in;
-the rest of ``step`` (validation, copies, the record) is the difference.  For scale it
-also times a hand-written minimal unconstrained step and the bare gain product ``K1 d``.
+path (unconstrained, fast, QP) next to the median whole step.  Each wrapper adds about
+0.2 us to the step it is in; the rest of ``step`` (validation, copies, the record) is the
+difference.  For scale it also times a hand-written minimal unconstrained step and the
+bare gain product ``K1 d``.
 
     python benchmarks/profile_step.py                       # paper (unconstrained)
     python benchmarks/profile_step.py paper-limits daqp     # fast-path and QP steps
