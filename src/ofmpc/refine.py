@@ -39,7 +39,7 @@ import scipy.linalg
 import scipy.optimize
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 
-from ._activeset import _MAP_BUDGET, _SEEN_MAX, Verdict, _Map
+from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, Verdict, _Map
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
@@ -87,7 +87,6 @@ class ActiveSetCheck:
         self._ubox, self._nlbox = self._ub.copy(), -self._lb
         self._eqbox = self._lb == self._ub
         self._sgn = np.array([[1.0], [-1.0]])
-        self._athr = active_tol * 1e300
         Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
         self._Hinv = Linv.T @ Linv  # H^{-1}, for the maps of the active sets
         self._HinvRT = np.ascontiguousarray(self._Hinv @ self.rows.T)
@@ -118,25 +117,26 @@ class ActiveSetCheck:
         E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
         sb = E[g.size :]
         gap = sb - self._Rs.dot(x)  # [hi - r; r - lo]
-        thr = np.abs(sb)  # active_tol * max(1, |bound|), an infinite one's as 1e300's
+        thr = np.abs(sb)  # active_tol * max(1, |bound|); at an infinite bound gap = thr = inf
+        np.maximum(thr, 1.0, out=thr)
         thr *= self.active_tol
-        np.maximum(thr, self.active_tol, out=thr)
-        np.minimum(thr, self._athr, out=thr)
-        act = gap <= thr
+        act = gap < thr
         eq = l == u
-        verdict = self._mapped(act, eq, E, x)
+        made = self._maps.get(act.tobytes() + eq.tobytes()) if self.use_maps else None
+        verdict = (self._mapped(act, eq, E, x) if made is None
+                   else made.verdict(self, E, x))
         if verdict is not None:
             return verdict
         nr = self.rows.shape[0]
         act = act.reshape(2, nr)
         b = sb.reshape(2, nr) * self._sgn  # [hi; lo]
-        scale = np.clip(np.abs(b), 1.0, 1e300)
+        scale = np.minimum(np.maximum(np.abs(b), 1.0), 1e300)
         equal = np.concatenate((self._eqbox, eq))
         lo, hi, slo, shi = b[1], b[0], scale[1], scale[0]
         t, info = dtrtrs(self.L, g, lower=1)
         if info != 0:
             return Verdict(None, False, "singular factor", np.inf, np.inf, np.inf, 0, 0)
-        gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
+        gscale = max(1.0, float(_MAX(np.abs(g), initial=0.0)))
         # side: +1 upper bound active, -1 lower, 2 equality (free sign), 0 inactive
         side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
         found, last, side = self._search(side, t, x, g, lo, hi, slo, shi, gscale)
@@ -218,10 +218,10 @@ class ActiveSetCheck:
             rz = self.rows @ z
             v_hi = (rz - hi) / shi
             v_lo = (lo - rz) / slo
-            primal = max(float(v_hi.max(initial=0.0)), float(v_lo.max(initial=0.0)), 0.0)
+            primal = max(float(_MAX(v_hi, initial=0.0)), float(_MAX(v_lo, initial=0.0)), 0.0)
             sA = side[A]
             wrong = np.where(sA == 1, -lam, np.where(sA == -1, lam, 0.0)) / gscale
-            dual = max(float(wrong.max(initial=0.0)), 0.0)
+            dual = max(float(_MAX(wrong, initial=0.0)), 0.0)
             if primal <= self.tol and dual > self.tol:
                 # a degenerate active set (dependent rows) has many multipliers: look
                 # for one of the right signs at this z before giving a row up
@@ -229,15 +229,15 @@ class ActiveSetCheck:
                 if lam_nn is not None:
                     lam, dual = lam_nn, 0.0
             grad = self.H @ z + g + self.rows[A].T @ lam
-            stat = float(np.abs(grad).max(initial=0.0)) / max(
-                gscale, float(np.abs(self.H @ z).max(initial=0.0)))
+            stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
+                gscale, float(_MAX(np.abs(self.H @ z), initial=0.0)))
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
                     return None, Verdict(None, False, f"stationarity residual {stat:.3g}",
                                          *last, changes, A.size), side
-                moved = float(np.abs(z - x).max(initial=0.0)) / max(
-                    1.0, float(np.abs(z).max(initial=0.0)))
+                moved = float(_MAX(np.abs(z - x), initial=0.0)) / max(
+                    1.0, float(_MAX(np.abs(z), initial=0.0)))
                 return (Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam),
                         last, side)
             # correct the active set: violated rows enter; when none is, the row with the
@@ -288,7 +288,7 @@ class ActiveSetCheck:
         if lam is None:
             return None
         grad = self.H @ x + g + self.rows[A].T @ lam
-        stat = float(np.abs(grad).max(initial=0.0)) / max(
+        stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
             gscale, float(np.abs(self.H @ x).max(initial=0.0)))
         if stat > self.tol:
             return None
@@ -306,7 +306,7 @@ class ActiveSetCheck:
         if free.size:
             lam[free] -= mu[A.size :]
         resid = float(np.abs(M @ mu - target).max(initial=0.0))
-        scale = max(1.0, float(np.abs(g).max(initial=0.0)), float(np.abs(target).max()))
+        scale = max(1.0, float(_MAX(np.abs(g), initial=0.0)), float(np.abs(target).max()))
         return lam if resid <= self.tol * scale else None
 
     def _solve(self, t: np.ndarray, A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
