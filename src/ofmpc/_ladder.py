@@ -87,7 +87,7 @@ class QPSteps:
         reserve for the check after it (a running mean of its cost, doubled).
         """
         failures: list[str] = []
-        status, solve_time, point = Status.ERROR, 0.0, np.zeros(0)
+        status, solve_time, point = Status.ERROR, 0.0, None
         for rung in self._rungs:
             D, ws = rung.data, rung.workspace
             ws.fill(dn, hn, w)
@@ -248,10 +248,11 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
                     iterations=sol.iterations, solve_time=sol.solve_time, candidate=cand)
 
 
-def _failed(status: Status, failures: list[str], point: np.ndarray) -> Solution:
+def _failed(status: Status, failures: list[str], point: np.ndarray | None) -> Solution:
     """The Solution reported on a fallback.
 
     It carries the last failure's status, every reason, and the last rejected point of the
-    configured rung (its hard-limit violation is reported).
+    configured rung (its hard-limit violation is reported; none: an empty ``x``).
     """
-    return Solution(x=point, status=status, raw_status="; ".join(failures))
+    return Solution(x=np.zeros(0) if point is None else point, status=status,
+                    raw_status="; ".join(failures))
