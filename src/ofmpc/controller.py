@@ -89,7 +89,12 @@ class MPC(Configurable, Persistence, Stepping):
     explicit_gain
         Replace the per-step back substitution ``R1 z = c1`` by the precomputed explicit
         gain ``R1^{-1}`` (one matrix-vector product; the same plan to rounding).  Default
-        False: the paper's back substitution.
+        False: the paper's back substitution.  Either way, the lean routes (a SISO
+        controller fed floats or ``(1,)`` arrays, float vectors of shape ``(ny,)``) apply
+        the first move from the first rows of ``R1^{-1} K_c1`` (the back substitution
+        done once at set-up, :meth:`unconstrained_gain`) when ``cond(R1) <= 1e8``, and
+        form the rest of the plan only when it is read; the moves agree with the
+        per-step back substitution to rounding (``benchmarks/moves_replay.py``).
     """
 
     def __init__(
@@ -145,8 +150,8 @@ class MPC(Configurable, Persistence, Stepping):
                            if not b.supports_time_limit]
         run = built.runtime(self.predictor, self._options)
         self._u_window, self._fingerprint = run.u_window, run.fingerprint
-        self._finite_by_bound, self._yshape, self._scalar = (
-            run.finite_by_bound, run.yshape, run.scalar)
+        self._finite_by_bound, self._yshape, self._lean, self._first, self._fused = (
+            run.finite_by_bound, run.yshape, run.lean, run.first, run.fused)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -195,6 +200,8 @@ class MPC(Configurable, Persistence, Stepping):
     def last(self) -> StepInfo | None:
         """What the last step did (:class:`~ofmpc.StepInfo`), None before the first step."""
         if self._info is None and self._record is not None:
+            if self._record[3] is None:  # the scalar route's: plan and data formed now
+                self._record = self._lean_record(self._record)
             self._info = StepInfo._of(self._record)
         return self._info
 
@@ -223,7 +230,7 @@ class MPC(Configurable, Persistence, Stepping):
         self._d = np.concatenate([np.zeros(P.ny), P.steady_history(y0, u0)])
         self._d_next = self._d.copy()
         self._primed = y is not None
-        self._plan: np.ndarray | None = None  # last plan v (no slacks): warm start, fallback
+        self._plan = None  # last plan v (no slacks): warm start, fallback
         self._reserve = 0.0  # seconds kept from a step budget for the work after a solve
         self.k = 0
         self._record: tuple[Any, ...] | None = None  # the last step's fields (StepInfo)
@@ -282,7 +289,8 @@ class MPC(Configurable, Persistence, Stepping):
             ``time_limit`` is not ``None`` or a positive number; state unchanged.
         """
         t0 = time.perf_counter()
-        if (self._scalar and type(y) is float and type(w) is float and u_applied is None
+        if (self._lean is not None and type(y) is float and type(w) is float
+                and u_applied is None
                 and time_limit is None and v is None and v_preview is None
                 and -MAX_ABS <= y <= MAX_ABS
                 and -MAX_ABS <= w <= MAX_ABS):
@@ -291,11 +299,17 @@ class MPC(Configurable, Persistence, Stepping):
                 and time_limit is None and v is None and v_preview is None
                 and y.shape == w.shape == self._yshape
                 and y.dtype == w.dtype == _F64):
-            # a measurement and a constant reference as float vectors: one reduction each
-            # proves them finite, within 1e150 and within the data range (NaN fails)
-            rng = self._options["data_range"]
-            if np.abs(y).max() <= rng and np.abs(w).max() <= rng:
-                return self._step_vectors(y, w, t0)
+            # a measurement and a constant reference as float vectors, checked on the way
+            # (finite, within the data range; NaN fails and goes the general way)
+            if self._lean is not None:  # SISO: the scalar route, the same arithmetic
+                rng = self._options["data_range"]
+                yf, wf = float(y[0]), float(w[0])
+                if abs(yf) <= rng and abs(wf) <= rng:
+                    return self._step1(yf, wf, t0)
+            else:
+                u = self._step_vectors(y, w, t0)
+                if u is not None:
+                    return u
         pred = self.predictor
         ny, nu = pred.ny, pred.nu
         yk = self._signal(y, ny, "y")
@@ -339,8 +353,9 @@ class MPC(Configurable, Persistence, Stepping):
 
         ``first_move=True``: its first ``nu`` rows, the law ``v_0 = F d`` applied as
         ``u_k = u_{k-1} + v_0`` (incremental form) or ``u_k = v_0`` (positional).  The
-        controller's own step applies the back substitution ``R1 v = K_c1 d`` (or, with
-        ``explicit_gain``, this product): the same plan to rounding.
+        controller's general route applies the back substitution ``R1 v = K_c1 d`` (or,
+        with ``explicit_gain``, this product), its lean routes the first rows of this
+        product: the same plan to rounding.
         """
         return self.fastpath.gain_matrix(first_move)
 
