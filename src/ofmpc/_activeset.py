@@ -120,6 +120,7 @@ def _same(a: Any, b: Any) -> bool:
 
 
 _MAX = np.maximum.reduce
+_SUM = np.add.reduce
 
 #: Memory kept for the maps of the active sets met (bytes); beyond it they are rebuilt.
 _MAP_BUDGET = 16 * 2**20
@@ -161,50 +162,48 @@ class _Map:
 
         None when its system is ill-conditioned: that set always goes the general way.
         """
-        A = np.nonzero(side)[0]
+        A = np.flatnonzero(side)
         sA = side[A]
-        nr = check.rows.shape[0]
         Hinv = check._Hinv
-        nz = Hinv.shape[0]
-        if A.size:
+        nz, k = Hinv.shape[0], A.size
+        low = sA == -1
+        w = 1.0 - 2.0 * low  # -1 at a lower bound, else 1: the sign folded in (exact)
+        K = np.empty((nz + k, nz + k))
+        if k:
             # with P_A = H^{-1} C_A^T: S = C_A H^{-1} C_A^T = Y^T Y, a block of the
             # precomputed C H^{-1} C^T; lambda = -S^{-1} (d + P_A^T g), z = -H^{-1} g - P_A lambda
-            S = check._RHR[np.ix_(A, A)]
-            if not np.isfinite(S).all():
+            S = check._RHR.take(A, axis=0).take(A, axis=1)
+            if not check._RHR_finite and not np.isfinite(S).all():
                 return None
             c, info = dpotrf(S, lower=1, clean=1)
             if info != 0:
                 return None
-            Sinv, info = dpotrs(c, np.eye(A.size), lower=1)
+            Sinv, info = dpotrs(c, np.eye(k), lower=1)
             # 1-norm condition number (exact for the inverse computed)
-            if info != 0 or (np.abs(S).sum(axis=0).max() * np.abs(Sinv).sum(axis=0).max()
+            if info != 0 or (_MAX(_SUM(np.abs(S), axis=0)) * _MAX(_SUM(np.abs(Sinv), axis=0))
                              > _MAP_COND):
                 return None
-            PA = check._HinvRT[:, A]
+            PA = check._HinvRT.take(A, axis=1)
             PS = PA @ Sinv
-            K = np.empty((nz + A.size, nz + A.size))
+            # K = [[P_A S^-1 P_A^T - H^-1, P_A S^-1], [-S^-1 P_A^T, -S^-1]], its d columns
+            # times w (d read from sb = [hi; -lo]) and its lambda rows times w
             np.subtract(PS @ PA.T, Hinv, out=K[:nz, :nz])
-            K[:nz, nz:] = PS
-            np.negative(PS.T, out=K[nz:, :nz])
-            np.negative(Sinv, out=K[nz:, nz:])
+            np.multiply(PS, w, out=K[:nz, nz:])
+            np.negative(K[:nz, nz:].T, out=K[nz:, :nz])
+            np.multiply(Sinv, np.multiply.outer(-w, w), out=K[nz:, nz:])
         else:
-            K = -Hinv
+            np.negative(Hinv, out=K)
         if not np.isfinite(K).all():
             return None
-        # d: the active bound of each row, the lower one where only it is met; read
-        # from sb = [hi; -lo], so the lower ones' columns change sign
-        take = np.where(sA == -1, nr + A, A)
-        K[:, nz:] *= np.where(sA == -1, -1.0, 1.0)
-        w = np.where(sA == -1, -1.0, 1.0)
-        K[nz:] *= w[:, None]
-        HRA = np.hstack([check.H, check.rows[A].T * w])
-        free = sA == 2
-        signed = np.flatnonzero(~free) if free.any() else None
+        HRA = np.empty((nz, nz + k))
+        HRA[:, :nz] = check.H
+        np.multiply(check._RT.take(A, axis=1), w, out=HRA[:, nz:])
+        signed = np.flatnonzero(sA != 2) if (sA == 2).any() else None
         rows = A - check.nb
         rows.flags.writeable = False  # shared by the verdicts of this set
-        idx = np.concatenate([np.arange(nz), nz + take])
-        return cls(np.ascontiguousarray(K), idx, np.ascontiguousarray(HRA), signed, w, A,
-                   rows)
+        # d: the active bound of each row, the lower one where only it is met
+        idx = np.concatenate((check._nz_range, nz + A + check.rows.shape[0] * low))
+        return cls(K, idx, HRA, signed, w, A, rows)
 
     def verdict(self, check: ActiveSetCheck, E: np.ndarray, x: np.ndarray) -> Verdict | None:
         """The accepted candidate of this set, or None (then the general way decides).

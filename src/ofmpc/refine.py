@@ -91,6 +91,9 @@ class ActiveSetCheck:
         self._Hinv = Linv.T @ Linv  # H^{-1}, for the maps of the active sets
         self._HinvRT = np.ascontiguousarray(self._Hinv @ self.rows.T)
         self._RHR = self.W.T @ self.W  # C H^{-1} C^T (box rows first)
+        self._RHR_finite = bool(np.isfinite(self._RHR).all())
+        self._RT = np.ascontiguousarray(self.rows.T)
+        self._nz_range = np.arange(nz)
         self._maps: dict[bytes, _Map | None] = {}
         self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
@@ -228,9 +231,10 @@ class ActiveSetCheck:
                 lam_nn = self._signed_multipliers(z, g, A, sA)
                 if lam_nn is not None:
                     lam, dual = lam_nn, 0.0
-            grad = self.H @ z + g + self.rows[A].T @ lam
+            Hz = self.H @ z
+            grad = Hz + g + self.rows[A].T @ lam
             stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
-                gscale, float(_MAX(np.abs(self.H @ z), initial=0.0)))
+                gscale, float(_MAX(np.abs(Hz), initial=0.0)))
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
@@ -320,8 +324,8 @@ class ActiveSetCheck:
             c, info = dpotrf(S, lower=1, clean=0)
             if info == 0:
                 lam, info = dpotrs(c, rhs, lower=1)
-            if info != 0 or not np.isfinite(lam).all() or np.abs(S @ lam - rhs).max() > (
-                    1e-8 * max(1.0, float(np.abs(rhs).max()))):
+            if info != 0 or not np.isfinite(lam).all() or _MAX(np.abs(S @ lam - rhs)) > (
+                    1e-8 * max(1.0, float(_MAX(np.abs(rhs))))):
                 lam = np.linalg.lstsq(S, rhs, rcond=None)[0]  # dependent rows (degenerate)
             rhs_z = t + Y @ lam
         else:
