@@ -322,8 +322,7 @@ class StepWorkspace:
         self.g, self.lu = buf[:nz], buf[nz:]
         self.l, self.u = self.lu[:m], self.lu[m:]
         # g and the finite row bounds: their indices in [g; l; u] are fixed (data_scale)
-        finite = np.isfinite(buf)
-        self._finite = None if finite.all() else np.flatnonzero(finite)
+        self._finite = None if np.isfinite(buf).all() else np.flatnonzero(np.isfinite(buf))
         self._c = {soft: np.concatenate([data.checks_all[3] if soft else data.checks_hard[3],
                                          np.zeros((data.checks_all if soft
                                                    else data.checks_hard)[1].size)])
@@ -367,11 +366,7 @@ class StepWorkspace:
                 self.l[rows] = np.minimum(self.l[rows], move[c])
 
     def data_scale(self) -> float:
-        """The largest magnitude among this step's ``g`` and finite bounds.
-
-        ``max(max v, -min v)`` (NaN when one is): two index searches instead of a
-        reduction over ``|v|``.
-        """
+        """The largest magnitude among this step's ``g`` and finite bounds (NaN if one is)."""
         v = self._buf if self._finite is None else self._buf.take(self._finite)
         if not v.size:
             return self.data.box_scale

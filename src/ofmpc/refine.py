@@ -28,6 +28,16 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
    A point that passes is accepted as it is; otherwise the plan is rejected.
 
 An accepted plan is then the QP's optimum to rounding, whatever the solver's accuracy.
+
+The hot path: the equality-constrained optimum of 2 is an affine map of the step's data;
+the map of each active set met twice is kept (:class:`~ofmpc._activeset._Map`), so a step
+whose set has one costs about a dozen numpy calls: one concatenated vector
+``[g; hi; -lo]``, the rows' distances to their bounds at ``x`` (the set's key), then the
+map's candidate ``[z; lambda]``, its rows ``C z`` (primal), the signs of ``lambda`` (dual)
+and ``H z + g + C_A^T lambda`` (stationarity), each first compared unscaled with ``tol``
+(every scale is at least 1, so passing that passes the test) and by the scaled test only
+when it does not pass.  The candidate failing any test goes the general way (2-6).  The
+residuals of the :class:`Verdict` of a mapped plan are computed when first read.
 """
 
 from __future__ import annotations
