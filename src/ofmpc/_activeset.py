@@ -140,21 +140,21 @@ class _Map:
     ``[z; lambda] = K [g; d]`` with ``K`` computed once per active set.  Signs are folded
     in, exactly (each factor is +-1): the columns of ``d`` read the step's signed bounds
     ``sb = [hi; -lo]`` (:meth:`ActiveSetCheck.refine`), and the rows of ``lambda`` give
-    ``w lambda`` (``w = -1`` at a lower bound, else 1), so a right sign is ``w lambda >= 0``;
-    ``HRA = [H, C_A^T diag(w)]`` gives the candidate's stationarity residual
-    ``H z + C_A^T lambda + g`` in one product.  The candidate is judged by the same
-    primal, dual and stationarity tests as the general way, on its own vectors.
+    ``w lambda`` (``w = -1`` at a lower bound, else 1), so a right sign is ``w lambda >= 0``,
+    and ``RAT = C_A^T diag(w)`` gives ``C_A^T lambda`` from them.  The candidate is judged
+    by the same primal, dual and stationarity tests as the general way, on its own
+    vectors.
     """
 
-    __slots__ = ("K", "idx", "HRA", "signed", "w", "A", "rows", "nz", "nbytes")
+    __slots__ = ("K", "idx", "RAT", "signed", "w", "A", "rows", "nz", "nbytes")
 
-    def __init__(self, K: np.ndarray, idx: np.ndarray, HRA: np.ndarray,
+    def __init__(self, K: np.ndarray, idx: np.ndarray, RAT: np.ndarray,
                  signed: np.ndarray | None, w: np.ndarray, A: np.ndarray,
                  rows: np.ndarray) -> None:
-        self.K, self.idx, self.HRA, self.signed, self.w = K, idx, HRA, signed, w
+        self.K, self.idx, self.RAT, self.signed, self.w = K, idx, RAT, signed, w
         self.A, self.rows = A, rows
-        self.nz = HRA.shape[0]
-        self.nbytes = K.nbytes + HRA.nbytes
+        self.nz = RAT.shape[0]
+        self.nbytes = K.nbytes + RAT.nbytes
 
     @classmethod
     def build(cls, check: ActiveSetCheck, side: np.ndarray) -> _Map | None:
@@ -195,15 +195,14 @@ class _Map:
             np.negative(Hinv, out=K)
         if not np.isfinite(K).all():
             return None
-        HRA = np.empty((nz, nz + k))
-        HRA[:, :nz] = check.H
-        np.multiply(check._RT.take(A, axis=1), w, out=HRA[:, nz:])
+        RAT = check._RT.take(A, axis=1)
+        RAT *= w
         signed = np.flatnonzero(sA != 2) if (sA == 2).any() else None
         rows = A - check.nb
         rows.flags.writeable = False  # shared by the verdicts of this set
         # d: the active bound of each row, the lower one where only it is met
         idx = np.concatenate((check._nz_range, nz + A + check.rows.shape[0] * low))
-        return cls(K, idx, HRA, signed, w, A, rows)
+        return cls(K, idx, RAT, signed, w, A, rows)
 
     def verdict(self, check: ActiveSetCheck, E: np.ndarray, x: np.ndarray) -> Verdict | None:
         """The accepted candidate of this set, or None (then the general way decides).
@@ -215,7 +214,9 @@ class _Map:
         nz, tol = self.nz, check.tol
         out = self.K.dot(E.take(self.idx))
         z = out[:nz]
-        v = check._Rs.dot(z)
+        rh = check._RsH.dot(z)  # [C z; -C z; H z] (box rows first)
+        nv = rh.size - nz
+        v = rh[:nv]
         v -= E[nz:]  # [rz - hi; lo - rz]
         if not v[v.argmax()] <= tol and not self._primal(E, v) <= tol:
             return None
@@ -223,8 +224,8 @@ class _Map:
         s = lw if self.signed is None else lw.take(self.signed)
         if s.size and not -s[s.argmin()] <= tol and not self._dual(E, s) <= tol:
             return None
-        grad = self.HRA.dot(out)
-        grad += E[:nz]
+        grad = rh[nv:] + E[:nz]
+        grad += self.RAT.dot(lw)
         if not grad.dot(grad) <= tol * tol and not self._stationarity(check.H, E, z,
                                                                      grad) <= tol:
             return None

@@ -94,6 +94,7 @@ class ActiveSetCheck:
         # rows first, their part constant): gap = sb - Rs x >= 0 is each row's distance
         # to its bound, Rs z - sb <= 0 a candidate's primal feasibility
         self._Rs = np.ascontiguousarray(np.vstack([self.rows, -self.rows]))
+        self._RsH = np.ascontiguousarray(np.vstack([self._Rs, H]))
         self._ubox, self._nlbox = self._ub.copy(), -self._lb
         self._eqbox = self._lb == self._ub
         self._sgn = np.array([[1.0], [-1.0]])
@@ -128,7 +129,7 @@ class ActiveSetCheck:
         gives the same answer as without the map (to rounding).
         """
         E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
-        sb = E[g.size :]
+        sb = E[self._nz_range.size :]
         gap = sb - self._Rs.dot(x)  # [hi - r; r - lo]
         thr = np.abs(sb)  # active_tol * max(1, |bound|); at an infinite bound gap = thr = inf
         np.maximum(thr, 1.0, out=thr)
