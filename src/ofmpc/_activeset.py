@@ -214,28 +214,28 @@ class _Map:
         nz, tol = self.nz, check.tol
         out = self.K.dot(E.take(self.idx))
         z = out[:nz]
-        rh = check._RsH.dot(z)  # [C z; -C z; H z] (box rows first)
-        nv = rh.size - nz
-        v = rh[:nv]
-        v -= E[nz:]  # [rz - hi; lo - rz]
-        if not v[v.argmax()] <= tol and not self._primal(E, v) <= tol:
+        rh = check._RH.dot(z)  # [C z; H z] (box rows first)
+        nr = rh.size - nz
+        gap = E[nz:].reshape(2, nr) - check._sgn * rh[:nr]
+        gap = gap.reshape(-1)  # [hi - rz; rz - lo], >= 0 where feasible
+        if not gap[gap.argmin()] >= -tol and not self._primal(E, gap) <= tol:
             return None
         lw = out[nz:]
         s = lw if self.signed is None else lw.take(self.signed)
         if s.size and not -s[s.argmin()] <= tol and not self._dual(E, s) <= tol:
             return None
-        grad = rh[nv:] + E[:nz]
+        grad = rh[nr:] + E[:nz]
         grad += self.RAT.dot(lw)
         if not grad.dot(grad) <= tol * tol and not self._stationarity(check.H, E, z,
                                                                      grad) <= tol:
             return None
-        return Verdict._of_map(self, z.copy(), (check.H, E, out, v, grad, x))
+        return Verdict._of_map(self, z.copy(), (check.H, E, out, gap, grad, x))
 
     @staticmethod
-    def _primal(E: np.ndarray, v: np.ndarray) -> float:
-        nz = E.size - v.size
+    def _primal(E: np.ndarray, gap: np.ndarray) -> float:
+        nz = E.size - gap.size
         scale = np.clip(np.abs(E[nz:]), 1.0, 1e300)
-        p = float(_MAX(v / scale, initial=0.0))  # -inf at an infinite bound; NaN: rejected
+        p = float(_MAX(-gap / scale, initial=0.0))  # -inf at an infinite bound; NaN: rejected
         return p if p == p else float("inf")
 
     def _dual(self, E: np.ndarray, s: np.ndarray) -> float:
@@ -251,16 +251,16 @@ class _Map:
         return stat if np.isfinite(grad).all() else float("inf")
 
     def residuals(self, f: tuple[Any, ...], H: np.ndarray, E: np.ndarray, out: np.ndarray,
-                  v: np.ndarray, grad: np.ndarray, x: np.ndarray) -> tuple[Any, ...]:
+                  gap: np.ndarray, grad: np.ndarray, x: np.ndarray) -> tuple[Any, ...]:
         """The fields ``f`` of an accepted :class:`Verdict` with its residuals filled in.
 
         From the candidate's own vectors kept at the check (``out = [z; w lambda]``,
-        ``v``, ``grad``; ``x`` the solver's point).
+        ``gap``, ``grad``; ``x`` the solver's point).
         """
         nz = self.nz
         z, lw = out[:nz], out[nz:]
         s = lw if self.signed is None else lw.take(self.signed)
         moved = float(_MAX(np.abs(z - x), initial=0.0)) / max(
             1.0, float(_MAX(np.abs(z), initial=0.0)))
-        return (f[0], f[1], f[2], max(self._primal(E, v), 0.0), self._dual(E, s),
+        return (f[0], f[1], f[2], max(self._primal(E, gap), 0.0), self._dual(E, s),
                 self._stationarity(H, E, z, grad), f[6], f[7], moved, f[9], self.w * lw)

@@ -91,10 +91,9 @@ class ActiveSetCheck:
             scipy.linalg.solve_triangular(L, self.rows.T, lower=True))  # L^{-1} C^T
         self.tol, self.active_tol, self.max_changes = tol, active_tol, max_changes
         # per step, E = [g; sb] with the signed bounds sb = [hi; -lo] of every row (box
-        # rows first, their part constant): gap = sb - Rs x >= 0 is each row's distance
-        # to its bound, Rs z - sb <= 0 a candidate's primal feasibility
-        self._Rs = np.ascontiguousarray(np.vstack([self.rows, -self.rows]))
-        self._RsH = np.ascontiguousarray(np.vstack([self._Rs, H]))
+        # rows first, their part constant): gap = sb - [r; -r] = [hi - r; r - lo] >= 0 is
+        # each row's distance to its bound (r = C x); [C; H] z gives a candidate's r and H z
+        self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
         self._ubox, self._nlbox = self._ub.copy(), -self._lb
         self._eqbox = self._lb == self._ub
         self._sgn = np.array([[1.0], [-1.0]])
@@ -129,8 +128,8 @@ class ActiveSetCheck:
         gives the same answer as without the map (to rounding).
         """
         E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
-        sb = E[self._nz_range.size :]
-        gap = sb - self._Rs.dot(x)  # [hi - r; r - lo]
+        sb = E[self._nz_range.size :].reshape(2, -1)
+        gap = sb - self._sgn * self.rows.dot(x)  # [hi - r; r - lo]
         thr = np.abs(sb)  # active_tol * max(1, |bound|); at an infinite bound gap = thr = inf
         np.maximum(thr, 1.0, out=thr)
         thr *= self.active_tol
