@@ -31,7 +31,7 @@ An accepted plan is then the QP's optimum to rounding, whatever the solver's acc
 
 The hot path: the equality-constrained optimum of 2 is an affine map of the step's data;
 the map of each active set met twice is kept (:class:`~ofmpc._activeset._Map`), so a step
-whose set has one costs about a dozen numpy calls: one concatenated vector
+whose set has one costs about twenty numpy calls: one concatenated vector
 ``[g; hi; -lo]``, the rows' distances to their bounds at ``x`` (the set's key), then the
 map's candidate ``[z; lambda]``, its rows ``C z`` (primal), the signs of ``lambda`` (dual)
 and ``H z + g + C_A^T lambda`` (stationarity), each first compared unscaled with ``tol``
