@@ -162,8 +162,10 @@ def _random_qp(seed: int, nz: int, m: int):
 
 @needs_daqp
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**31), nz=st.integers(1, 7), m=st.integers(1, 6))
-def test_the_map_s_verdict_is_the_general_way_s_on_drawn_qps(seed, nz, m):
+@given(seed=st.integers(0, 2**31), nz=st.integers(1, 7), m=st.integers(1, 6),
+       split=st.booleans())
+def test_the_map_s_verdict_is_the_general_way_s_on_drawn_qps(seed, nz, m, split):
+    """``split``: the products with C and [C; H] as a large C has them (not [C; -C])."""
     H, C, lb, ub, l, u, g = _random_qp(seed, nz, m)  # noqa: E741
     backend = get_backend("daqp")
     backend.setup(QPData(H=H, g=g, C=C, l=l, u=u, lb=lb, ub=ub))
@@ -173,6 +175,8 @@ def test_the_map_s_verdict_is_the_general_way_s_on_drawn_qps(seed, nz, m):
     L = np.linalg.cholesky(H)
     hot, general = (ActiveSetCheck(H, C, lb, ub, L) for _ in range(2))
     general.use_maps = False
+    if split:
+        hot._Rs = hot._RsH = None
     duals = (sol.y_box, sol.y_rows)
     hot.refine(sol.x, g, l, u, duals)
     a = hot.refine(sol.x, g, l, u, duals)  # from the map, when its system is well posed

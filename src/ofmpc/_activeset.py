@@ -214,17 +214,23 @@ class _Map:
         nz, tol = self.nz, check.tol
         out = self.K.dot(E.take(self.idx))
         z = out[:nz]
-        rh = check._RH.dot(z)  # [C z; H z] (box rows first)
-        nr = rh.size - nz
-        gap = E[nz:].reshape(2, nr) - check._sgn * rh[:nr]
-        gap = gap.reshape(-1)  # [hi - rz; rz - lo], >= 0 where feasible
+        if check._RsH is None:
+            rh = check._RH.dot(z)  # [C z; H z] (box rows first)
+            nr = rh.size - nz
+            gap = (E[nz:].reshape(2, nr) - check._sgn * rh[:nr]).reshape(-1)
+        else:  # one product with [C; -C; H]
+            rh = check._RsH.dot(z)
+            nr = (rh.size - nz) // 2
+            gap = E[nz:] - rh[: 2 * nr]
+        Hz = rh[rh.size - nz :]
+        # gap = [hi - rz; rz - lo], >= 0 where feasible
         if not gap[gap.argmin()] >= -tol and not self._primal(E, gap) <= tol:
             return None
         lw = out[nz:]
         s = lw if self.signed is None else lw.take(self.signed)
         if s.size and not -s[s.argmin()] <= tol and not self._dual(E, s) <= tol:
             return None
-        grad = rh[nr:] + E[:nz]
+        grad = Hz + E[:nz]
         grad += self.RAT.dot(lw)
         if not grad.dot(grad) <= tol * tol and not self._stationarity(check.H, E, z,
                                                                      grad) <= tol:

@@ -53,6 +53,9 @@ from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, Verdict, _Map
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
+#: Largest ``C`` (entries, box rows included) whose products read it stacked as ``[C; -C]``.
+_STACK_MAX = 4096
+
 
 class ActiveSetCheck:
     """The optimality check of the QP ``min 1/2 z^T H z + g^T z, lo <= C z <= hi, lb <= z <= ub``.
@@ -92,8 +95,15 @@ class ActiveSetCheck:
         self.tol, self.active_tol, self.max_changes = tol, active_tol, max_changes
         # per step, E = [g; sb] with the signed bounds sb = [hi; -lo] of every row (box
         # rows first, their part constant): gap = sb - [r; -r] = [hi - r; r - lo] >= 0 is
-        # each row's distance to its bound (r = C x); [C; H] z gives a candidate's r and H z
+        # each row's distance to its bound (r = C x); [C; H] z gives a candidate's r and H z.
+        # Small C: [r; -r] from one product with [C; -C] (one call less; beyond, reading C
+        # twice costs more than the call)
         self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
+        self._Rs: np.ndarray | None = None
+        self._RsH: np.ndarray | None = None
+        if self.rows.size <= _STACK_MAX:
+            self._Rs = np.ascontiguousarray(np.vstack([self.rows, -self.rows]))
+            self._RsH = np.ascontiguousarray(np.vstack([self._Rs, H]))
         self._ubox, self._nlbox = self._ub.copy(), -self._lb
         self._eqbox = self._lb == self._ub
         self._sgn = np.array([[1.0], [-1.0]])
@@ -129,7 +139,8 @@ class ActiveSetCheck:
         """
         E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
         sb = E[self._nz_range.size :].reshape(2, -1)
-        gap = sb - self._sgn * self.rows.dot(x)  # [hi - r; r - lo]
+        gap = (sb - self._sgn * self.rows.dot(x) if self._Rs is None  # [hi - r; r - lo]
+               else sb - self._Rs.dot(x).reshape(2, -1))
         thr = np.abs(sb)  # active_tol * max(1, |bound|); at an infinite bound gap = thr = inf
         np.maximum(thr, 1.0, out=thr)
         thr *= self.active_tol
