@@ -176,7 +176,7 @@ def test_the_map_s_verdict_is_the_general_way_s_on_drawn_qps(seed, nz, m, split)
     hot, general = (ActiveSetCheck(H, C, lb, ub, L) for _ in range(2))
     general.use_maps = False
     if split:
-        hot._Rs = hot._RsH = None
+        hot._Rs = None
     duals = (sol.y_box, sol.y_rows)
     hot.refine(sol.x, g, l, u, duals)
     a = hot.refine(sol.x, g, l, u, duals)  # from the map, when its system is well posed

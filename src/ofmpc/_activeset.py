@@ -141,20 +141,21 @@ class _Map:
     in, exactly (each factor is +-1): the columns of ``d`` read the step's signed bounds
     ``sb = [hi; -lo]`` (:meth:`ActiveSetCheck.refine`), and the rows of ``lambda`` give
     ``w lambda`` (``w = -1`` at a lower bound, else 1), so a right sign is ``w lambda >= 0``,
-    and ``RAT = C_A^T diag(w)`` gives ``C_A^T lambda`` from them.  The candidate is judged
-    by the same primal, dual and stationarity tests as the general way, on its own
+    and ``RAT = C_A^T diag(w)`` gives ``C_A^T lambda`` from them (for a small ``C``,
+    ``HRA = [H, RAT]`` gives ``H z + C_A^T lambda`` in one product).  The candidate is
+    judged by the same primal, dual and stationarity tests as the general way, on its own
     vectors.
     """
 
-    __slots__ = ("K", "idx", "RAT", "signed", "w", "A", "rows", "nz", "nbytes")
+    __slots__ = ("K", "idx", "RAT", "HRA", "signed", "w", "A", "rows", "nz", "nbytes")
 
     def __init__(self, K: np.ndarray, idx: np.ndarray, RAT: np.ndarray,
-                 signed: np.ndarray | None, w: np.ndarray, A: np.ndarray,
-                 rows: np.ndarray) -> None:
-        self.K, self.idx, self.RAT, self.signed, self.w = K, idx, RAT, signed, w
-        self.A, self.rows = A, rows
+                 HRA: np.ndarray | None, signed: np.ndarray | None, w: np.ndarray,
+                 A: np.ndarray, rows: np.ndarray) -> None:
+        self.K, self.idx, self.RAT, self.HRA = K, idx, RAT, HRA
+        self.signed, self.w, self.A, self.rows = signed, w, A, rows
         self.nz = RAT.shape[0]
-        self.nbytes = K.nbytes + RAT.nbytes
+        self.nbytes = K.nbytes + (RAT if HRA is None else HRA).nbytes
 
     @classmethod
     def build(cls, check: ActiveSetCheck, side: np.ndarray) -> _Map | None:
@@ -195,14 +196,20 @@ class _Map:
             np.negative(Hinv, out=K)
         if not np.isfinite(K).all():
             return None
-        RAT = check._RT.take(A, axis=1)
-        RAT *= w
+        if check._Rs is None:  # a large C: H z comes from the product [C; H] z
+            HRA, RAT = None, check._RT.take(A, axis=1)
+            RAT *= w
+        else:  # H kept beside C_A^T w (a small C: a few kB a set)
+            HRA = np.empty((nz, nz + k))
+            HRA[:, :nz] = check.H
+            np.multiply(check._RT.take(A, axis=1), w, out=HRA[:, nz:])
+            RAT = HRA[:, nz:]
         signed = np.flatnonzero(sA != 2) if (sA == 2).any() else None
         rows = A - check.nb
         rows.flags.writeable = False  # shared by the verdicts of this set
         # d: the active bound of each row, the lower one where only it is met
         idx = np.concatenate((check._nz_range, nz + A + check.rows.shape[0] * low))
-        return cls(K, idx, RAT, signed, w, A, rows)
+        return cls(K, idx, RAT, HRA, signed, w, A, rows)
 
     def verdict(self, check: ActiveSetCheck, E: np.ndarray, x: np.ndarray) -> Verdict | None:
         """The accepted candidate of this set, or None (then the general way decides).
@@ -214,15 +221,13 @@ class _Map:
         nz, tol = self.nz, check.tol
         out = self.K.dot(E.take(self.idx))
         z = out[:nz]
-        if check._RsH is None:
-            rh = check._RH.dot(z)  # [C z; H z] (box rows first)
+        Rs, HRA = check._Rs, self.HRA
+        if Rs is None or HRA is None:  # a large C: [C z; H z] in one product
+            rh = check._RH.dot(z)
             nr = rh.size - nz
             gap = (E[nz:].reshape(2, nr) - check._sgn * rh[:nr]).reshape(-1)
-        else:  # one product with [C; -C; H]
-            rh = check._RsH.dot(z)
-            nr = (rh.size - nz) // 2
-            gap = E[nz:] - rh[: 2 * nr]
-        Hz = rh[rh.size - nz :]
+        else:  # a small C: [C; -C] z
+            gap = E[nz:] - Rs.dot(z)
         # gap = [hi - rz; rz - lo], >= 0 where feasible
         if not gap[gap.argmin()] >= -tol and not self._primal(E, gap) <= tol:
             return None
@@ -230,8 +235,12 @@ class _Map:
         s = lw if self.signed is None else lw.take(self.signed)
         if s.size and not -s[s.argmin()] <= tol and not self._dual(E, s) <= tol:
             return None
-        grad = Hz + E[:nz]
-        grad += self.RAT.dot(lw)
+        if Rs is None or HRA is None:
+            grad = rh[nr:] + E[:nz]
+            grad += self.RAT.dot(lw)
+        else:
+            grad = HRA.dot(out)
+            grad += E[:nz]
         if not grad.dot(grad) <= tol * tol and not self._stationarity(check.H, E, z,
                                                                      grad) <= tol:
             return None

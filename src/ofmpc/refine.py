@@ -100,10 +100,8 @@ class ActiveSetCheck:
         # twice costs more than the call)
         self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
         self._Rs: np.ndarray | None = None
-        self._RsH: np.ndarray | None = None
         if self.rows.size <= _STACK_MAX:
             self._Rs = np.ascontiguousarray(np.vstack([self.rows, -self.rows]))
-            self._RsH = np.ascontiguousarray(np.vstack([self._Rs, H]))
         self._ubox, self._nlbox = self._ub.copy(), -self._lb
         self._eqbox = self._lb == self._ub
         self._sgn = np.array([[1.0], [-1.0]])
