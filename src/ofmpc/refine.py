@@ -28,6 +28,16 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
    A point that passes is accepted as it is; otherwise the plan is rejected.
 
 An accepted plan is then the QP's optimum to rounding, whatever the solver's accuracy.
+
+The hot path: the equality-constrained optimum of 2 is an affine map of the step's data;
+the map of each active set met twice is kept (:class:`~ofmpc._activeset._Map`), so a step
+whose set has one costs about twenty numpy calls: one concatenated vector
+``[g; hi; -lo]``, the rows' distances to their bounds at ``x`` (the set's key), then the
+map's candidate ``[z; lambda]``, its rows ``C z`` (primal), the signs of ``lambda`` (dual)
+and ``H z + g + C_A^T lambda`` (stationarity), each first compared unscaled with ``tol``
+(every scale is at least 1, so passing that passes the test) and by the scaled test only
+when it does not pass.  The candidate failing any test goes the general way (2-6).  The
+residuals of the :class:`Verdict` of a mapped plan are computed when first read.
 """
 
 from __future__ import annotations
@@ -39,9 +49,12 @@ import scipy.linalg
 import scipy.optimize
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 
-from ._activeset import _MAP_BUDGET, _SEEN_MAX, Verdict, _Map
+from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, Verdict, _Map
 
 __all__ = ["ActiveSetCheck", "Verdict"]
+
+#: Largest ``C`` (entries, box rows included) whose products read it stacked as ``[C; -C]``.
+_STACK_MAX = 4096
 
 
 class ActiveSetCheck:
@@ -80,17 +93,25 @@ class ActiveSetCheck:
         self.W = np.ascontiguousarray(
             scipy.linalg.solve_triangular(L, self.rows.T, lower=True))  # L^{-1} C^T
         self.tol, self.active_tol, self.max_changes = tol, active_tol, max_changes
-        nr = self.rows.shape[0]
-        # per-step scratch: the bounds of every row as [hi; lo] (box part constant), and
-        # the rows and H stacked for one product per candidate
-        self._b = np.empty((2, nr))
-        self._b[0, : self.nb], self._b[1, : self.nb] = self._ub, self._lb
-        self._sgn = np.array([[1.0], [-1.0]])
+        # per step, E = [g; sb] with the signed bounds sb = [hi; -lo] of every row (box
+        # rows first, their part constant): gap = sb - [r; -r] = [hi - r; r - lo] >= 0 is
+        # each row's distance to its bound (r = C x); [C; H] z gives a candidate's r and H z.
+        # Small C: [r; -r] from one product with [C; -C] (one call less; beyond, reading C
+        # twice costs more than the call)
         self._RH = np.ascontiguousarray(np.vstack([self.rows, H]))
+        self._Rs: np.ndarray | None = None
+        if self.rows.size <= _STACK_MAX:
+            self._Rs = np.ascontiguousarray(np.vstack([self.rows, -self.rows]))
+        self._ubox, self._nlbox = self._ub.copy(), -self._lb
+        self._eqbox = self._lb == self._ub
+        self._sgn = np.array([[1.0], [-1.0]])
         Linv = scipy.linalg.solve_triangular(L, np.eye(nz), lower=True)
         self._Hinv = Linv.T @ Linv  # H^{-1}, for the maps of the active sets
         self._HinvRT = np.ascontiguousarray(self._Hinv @ self.rows.T)
         self._RHR = self.W.T @ self.W  # C H^{-1} C^T (box rows first)
+        self._RHR_finite = bool(np.isfinite(self._RHR).all())
+        self._RT = np.ascontiguousarray(self.rows.T)
+        self._nz_range = np.arange(nz)
         self._maps: dict[bytes, _Map | None] = {}
         self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
@@ -114,25 +135,30 @@ class ActiveSetCheck:
         Any candidate the map gives that fails a check goes the general way below, which
         gives the same answer as without the map (to rounding).
         """
-        b, nb = self._b, self.nb
-        b[0, nb:] = u
-        b[1, nb:] = l
-        # max(1, |bound|); an infinite bound's 1e300 acts as 1 does: its distance is inf
-        scale = np.abs(b)
-        np.maximum(scale, 1.0, out=scale)
-        np.minimum(scale, 1e300, out=scale)
-        gap = b - self.rows @ x
-        gap *= self._sgn
-        act = gap <= self.active_tol * scale  # [hi - r; r - lo] <= active_tol * scale
-        equal = b[0] == b[1]
-        verdict = self._mapped(act, equal, x, g, b, scale)
+        E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
+        sb = E[self._nz_range.size :].reshape(2, -1)
+        gap = (sb - self._sgn * self.rows.dot(x) if self._Rs is None  # [hi - r; r - lo]
+               else sb - self._Rs.dot(x).reshape(2, -1))
+        thr = np.abs(sb)  # active_tol * max(1, |bound|); at an infinite bound gap = thr = inf
+        np.maximum(thr, 1.0, out=thr)
+        thr *= self.active_tol
+        act = gap < thr
+        eq = l == u
+        made = self._maps.get(act.tobytes() + eq.tobytes()) if self.use_maps else None
+        verdict = (self._mapped(act, eq, E, x) if made is None
+                   else made.verdict(self, E, x))
         if verdict is not None:
             return verdict
+        nr = self.rows.shape[0]
+        act = act.reshape(2, nr)
+        b = sb.reshape(2, nr) * self._sgn  # [hi; lo]
+        scale = np.minimum(np.maximum(np.abs(b), 1.0), 1e300)
+        equal = np.concatenate((self._eqbox, eq))
         lo, hi, slo, shi = b[1], b[0], scale[1], scale[0]
         t, info = dtrtrs(self.L, g, lower=1)
         if info != 0:
             return Verdict(None, False, "singular factor", np.inf, np.inf, np.inf, 0, 0)
-        gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
+        gscale = max(1.0, float(_MAX(np.abs(g), initial=0.0)))
         # side: +1 upper bound active, -1 lower, 2 equality (free sign), 0 inactive
         side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
         found, last, side = self._search(side, t, x, g, lo, hi, slo, shi, gscale)
@@ -145,7 +171,7 @@ class ActiveSetCheck:
             small = 1e-9 * gscale
             by_dual = np.array([y > small, y < -small])
             if not (by_dual == act).all():
-                verdict = self._mapped(by_dual, equal, x, g, b, scale)
+                verdict = self._mapped(by_dual.reshape(-1), eq, E, x)
                 if verdict is not None:
                     return verdict
                 side_d = np.where(equal, 2, np.where(by_dual[0], 1, np.where(by_dual[1], -1, 0)))
@@ -175,12 +201,15 @@ class ActiveSetCheck:
         out = np.concatenate([y_box[self._box], y_rows])
         return out if np.isfinite(out).all() else None
 
-    def _mapped(self, act: np.ndarray, equal: np.ndarray, x: np.ndarray, g: np.ndarray,
-                b: np.ndarray, scale: np.ndarray) -> Verdict | None:
-        """The verdict of the kept map of this active set, when it proves optimal."""
+    def _mapped(self, act: np.ndarray, eq: np.ndarray, E: np.ndarray,
+                x: np.ndarray) -> Verdict | None:
+        """The verdict of the kept map of the active set ``act``, when it proves optimal.
+
+        ``eq``: the rows of ``C`` with equal bounds this step.
+        """
         if not self.use_maps:
             return None
-        key = act.tobytes() + equal.tobytes()
+        key = act.tobytes() + eq.tobytes()
         cached = self._maps.get(key)
         if cached is None:  # a set met once is not worth a map (large N meets many)
             self._seen[key] = self._seen.get(key, 0) + 1
@@ -188,10 +217,10 @@ class ActiveSetCheck:
                 return None
             if len(self._seen) > _SEEN_MAX:
                 self._seen.clear()
-            cached = self._map(act, equal)
+            cached = self._map(act, eq, key)
             if cached is None:
                 return None
-        return cached.verdict(self, x, g, b, scale)
+        return cached.verdict(self, E, x)
 
     def _search(self, side: np.ndarray, t: np.ndarray, x: np.ndarray, g: np.ndarray,
                 lo: np.ndarray, hi: np.ndarray, slo: np.ndarray, shi: np.ndarray,
@@ -211,26 +240,27 @@ class ActiveSetCheck:
             rz = self.rows @ z
             v_hi = (rz - hi) / shi
             v_lo = (lo - rz) / slo
-            primal = max(float(v_hi.max(initial=0.0)), float(v_lo.max(initial=0.0)), 0.0)
+            primal = max(float(_MAX(v_hi, initial=0.0)), float(_MAX(v_lo, initial=0.0)), 0.0)
             sA = side[A]
             wrong = np.where(sA == 1, -lam, np.where(sA == -1, lam, 0.0)) / gscale
-            dual = max(float(wrong.max(initial=0.0)), 0.0)
+            dual = max(float(_MAX(wrong, initial=0.0)), 0.0)
             if primal <= self.tol and dual > self.tol:
                 # a degenerate active set (dependent rows) has many multipliers: look
                 # for one of the right signs at this z before giving a row up
                 lam_nn = self._signed_multipliers(z, g, A, sA)
                 if lam_nn is not None:
                     lam, dual = lam_nn, 0.0
-            grad = self.H @ z + g + self.rows[A].T @ lam
-            stat = float(np.abs(grad).max(initial=0.0)) / max(
-                gscale, float(np.abs(self.H @ z).max(initial=0.0)))
+            Hz = self.H @ z
+            grad = Hz + g + self.rows[A].T @ lam
+            stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
+                gscale, float(_MAX(np.abs(Hz), initial=0.0)))
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
                     return None, Verdict(None, False, f"stationarity residual {stat:.3g}",
                                          *last, changes, A.size), side
-                moved = float(np.abs(z - x).max(initial=0.0)) / max(
-                    1.0, float(np.abs(z).max(initial=0.0)))
+                moved = float(_MAX(np.abs(z - x), initial=0.0)) / max(
+                    1.0, float(_MAX(np.abs(z), initial=0.0)))
                 return (Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam),
                         last, side)
             # correct the active set: violated rows enter; when none is, the row with the
@@ -244,17 +274,19 @@ class ActiveSetCheck:
                 side[A[int(np.argmax(wrong))]] = 0
         return None, last, side
 
-    def _map(self, act: np.ndarray, equal: np.ndarray) -> _Map | None:
-        """The affine map of the active set ``(act, equal)``, kept for later steps.
+    def _map(self, act: np.ndarray, eq: np.ndarray, key: bytes) -> _Map | None:
+        """The affine map of the active set ``(act, eq)``, kept for later steps.
 
         None when its system is ill-conditioned: that set always goes the general way.
         """
+        act = act.reshape(2, -1)
+        equal = np.concatenate((self._eqbox, eq))
         side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
         made = _Map.build(self, side)
         if self._map_bytes > _MAP_BUDGET:  # a bounded memory: start afresh
             self._maps.clear()
             self._map_bytes = 0
-        self._maps[act.tobytes() + equal.tobytes()] = made
+        self._maps[key] = made
         self._map_bytes += 0 if made is None else made.nbytes
         return made
 
@@ -279,7 +311,7 @@ class ActiveSetCheck:
         if lam is None:
             return None
         grad = self.H @ x + g + self.rows[A].T @ lam
-        stat = float(np.abs(grad).max(initial=0.0)) / max(
+        stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
             gscale, float(np.abs(self.H @ x).max(initial=0.0)))
         if stat > self.tol:
             return None
@@ -297,7 +329,7 @@ class ActiveSetCheck:
         if free.size:
             lam[free] -= mu[A.size :]
         resid = float(np.abs(M @ mu - target).max(initial=0.0))
-        scale = max(1.0, float(np.abs(g).max(initial=0.0)), float(np.abs(target).max()))
+        scale = max(1.0, float(_MAX(np.abs(g), initial=0.0)), float(np.abs(target).max()))
         return lam if resid <= self.tol * scale else None
 
     def _solve(self, t: np.ndarray, A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
@@ -311,8 +343,8 @@ class ActiveSetCheck:
             c, info = dpotrf(S, lower=1, clean=0)
             if info == 0:
                 lam, info = dpotrs(c, rhs, lower=1)
-            if info != 0 or not np.isfinite(lam).all() or np.abs(S @ lam - rhs).max() > (
-                    1e-8 * max(1.0, float(np.abs(rhs).max()))):
+            if info != 0 or not np.isfinite(lam).all() or _MAX(np.abs(S @ lam - rhs)) > (
+                    1e-8 * max(1.0, float(_MAX(np.abs(rhs))))):
                 lam = np.linalg.lstsq(S, rhs, rcond=None)[0]  # dependent rows (degenerate)
             rhs_z = t + Y @ lam
         else:
