@@ -296,12 +296,8 @@ def bounds1(up: float, dmin: float, dmax: float, umin: float,
 def project1(du0: float, up: float, dmin: float, dmax: float, umin: float,
              umax: float) -> float:
     """:meth:`ProblemData.project` of one input, on floats (same steps, same rounding)."""
-    # max/min of bounds1 and of the clip, as comparisons (the builtins' choices exactly)
-    lo, hi = umin - up, umax - up
-    if not lo > dmin:
-        lo = dmin
-    if not hi < dmax:
-        hi = dmax
+    lo, hi = umin - up, umax - up  # bounds1's max/min as comparisons (the same choices)
+    lo, hi = (lo if lo > dmin else dmin), (hi if hi < dmax else dmax)
     if lo <= hi:  # the common case
         x = lo if lo > du0 else du0
         return hi if hi < x else x
