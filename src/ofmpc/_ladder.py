@@ -36,18 +36,28 @@ SCALE_FROM = 1e4
 
 
 class Outcome:
-    """How a step's plan was found."""
+    """How a step's plan was found (``solution``: what the record reads of the solve)."""
 
     __slots__ = ("z", "solution", "path", "backend", "data", "rung", "c1", "solve_time",
                  "violation", "verdict", "bounds")
 
-    def __init__(self, z: np.ndarray, solution: Solution, path: str, backend: str,
+    def __init__(self, z: np.ndarray, solution: Solution | Accepted, path: str, backend: str,
                  data: ProblemData, rung: str, c1: np.ndarray | None, solve_time: float,
                  violation: float = 0.0, verdict: Any = None) -> None:
         self.z, self.solution, self.path, self.backend = z, solution, path, backend
         self.data, self.rung, self.c1, self.solve_time = data, rung, c1, solve_time
         self.violation, self.verdict = violation, verdict
         self.bounds: tuple[np.ndarray, np.ndarray] | None = None
+
+
+class Accepted:
+    """A verified QP plan's status for the step's record (what the commit reads of it)."""
+
+    __slots__ = ("raw_status", "iterations")
+    status = Status.OPTIMAL
+
+    def __init__(self, raw_status: str, iterations: int) -> None:
+        self.raw_status, self.iterations = raw_status, iterations
 
 
 class QPSteps:
@@ -125,10 +135,8 @@ class QPSteps:
                     path = "recovery"
                     why = (f"inputs {np.flatnonzero(out).tolist()} recover at the rate limit; "
                            f"the others optimised: {why}")
-                accepted = Solution(x=z, status=Status.OPTIMAL, raw_status=why,
-                                    iterations=iterations, solve_time=seconds)
-                return Outcome(z, accepted, path, backend.name, D, rung.name, None,
-                               solve_time, 0.0, verdict)
+                return Outcome(z, Accepted(why, iterations), path, backend.name, D, rung.name,
+                               None, solve_time, 0.0, verdict)
         return self._fallback(u_prev, _failed(status, failures, point), solve_time)
 
     def _warm(self, nz: int, nv: int) -> np.ndarray | None:
