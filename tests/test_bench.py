@@ -309,12 +309,18 @@ def test_scaling_group_sizes():
     assert [s[3] for s in sizes if s[0].startswith("scale-ch")] == [1, 2, 4, 8]
 
 
-def test_gain_floor_and_timer():
+def test_gain_floor_is_timed_in_the_loop_and_timer():
+    """The gain floor is timed after each step on that step's own data."""
     from ofmpc.bench import floor
+    from ofmpc.plants import as_plant
 
-    K = np.ones((4, 3))
-    ns = floor.time_gain_floor(K, [np.ones(3)] * 10)
-    assert ns.shape == (10,) and (ns > 0).all()
+    sc = scenarios.paper(False)
+    mpc, plant = sc.controller("qr"), as_plant(sc.plant, sc.model.dt)
+    w, d_in, d_out = sc.signals(50)
+    K = mpc.unconstrained_gain()
+    loop = runner.closed_loop(mpc, plant, w, d_in, d_out, 50, K)
+    assert loop.gain_ns is not None and loop.gain_ns.shape == (50,) and (loop.gain_ns > 0).all()
+    assert runner.closed_loop(mpc, plant, w, d_in, d_out, 5).gain_ns is None
     assert floor.timer_overhead_ns(50) >= 0
 
 

@@ -2,7 +2,8 @@
 
 * **Gain floor**: the bare cost of applying a precomputed unconstrained gain to the
   step's data, one fused matrix-vector product ``K d`` with ``K = R1^{-1} K_c1`` (the
-  whole plan from ``d = [w; h_k]``), timed call by call like a control step.
+  whole plan from ``d = [w; h_k]``), timed call by call like a control step; the
+  closed loop times it after each step, on that step's data (:func:`.runner.closed_loop`).
 * **Bare solver floor**: each native solver's own Python API, set up once on the
   controller's QP data and then, per recorded step, ``update`` of the step's vectors and
   ``solve``, with the same settings as the backend: the least a wrapper could cost.
@@ -33,25 +34,6 @@ from .bare import (  # noqa: F401  (re-exported: floor.BARE, floor.BareDAQP, ...
 
 #: One recorded step QP: (g, l, u, lb, ub), the vectors the controller gave its backend.
 StepQP = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-
-
-def time_gain_floor(K: np.ndarray, data: Sequence[np.ndarray]) -> np.ndarray:
-    """Nanoseconds of ``K @ d`` for each ``d`` in ``data`` (GC off, one call per sample)."""
-    clock = time.perf_counter_ns
-    out = np.empty(len(data), dtype=np.int64)
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for _ in range(min(50, len(data))):  # warm-up
-            K @ data[0]
-        for k, d in enumerate(data):
-            t0 = clock()
-            K @ d
-            out[k] = clock() - t0
-    finally:
-        if enabled:
-            gc.enable()
-    return out
 
 
 def timer_overhead_ns(samples: int = 2000) -> float:

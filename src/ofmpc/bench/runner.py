@@ -142,15 +142,21 @@ class Loop:
     y: np.ndarray
     u: np.ndarray
     w: np.ndarray
+    gain_ns: np.ndarray | None = None
 
 
 def closed_loop(
-    mpc: MPC, plant: Any, w: np.ndarray, d_in: np.ndarray, d_out: np.ndarray, steps: int
+    mpc: MPC, plant: Any, w: np.ndarray, d_in: np.ndarray, d_out: np.ndarray, steps: int,
+    gain: np.ndarray | None = None,
 ) -> Loop:
     """Drive ``plant`` with ``mpc`` for ``steps`` samples; ``perf_counter_ns`` per step.
 
     SISO signals are passed as Python floats (the controller's cheapest input), MIMO
-    ones as float64 vectors.  Garbage collection is off during the loop.
+    ones as float64 vectors.  Garbage collection is off during the loop.  ``gain``: the
+    gain floor ``K d`` is timed after every step on that step's data ``d = [w; h_k]``,
+    interleaved with the steps so that both see the same state of the machine (timed
+    after the loop, the same product was seen to take 0.65 or 1.3 us from one run to the
+    next on this shared machine).
     """
     ny, nu = mpc.ny, mpc.nu
     siso = ny == 1
@@ -158,6 +164,7 @@ def closed_loop(
     clock = time.perf_counter_ns
     step = mpc.step
     step_ns = np.empty(steps, dtype=np.int64)
+    gain_ns = None if gain is None else np.empty(steps, dtype=np.int64)
     infos: list[Any] = [None] * steps
     ys, us = np.empty((steps, ny)), np.empty((steps, nu))
     enabled = gc.isenabled()
@@ -171,13 +178,18 @@ def closed_loop(
             u = step(yk, w_in[k])
             t1 = clock()
             step_ns[k] = t1 - t0
-            infos[k] = mpc.last
+            infos[k] = info = mpc.last
+            if gain_ns is not None and info is not None:
+                d = np.concatenate([info.reference, info.history])
+                t0 = clock()
+                gain @ d
+                gain_ns[k] = clock() - t0
             plant.advance(u + d_in[k])
             ys[k], us[k] = y, u
     finally:
         if enabled:
             gc.enable()
-    return Loop(step_ns, infos, ys, us, w[:steps])
+    return Loop(step_ns, infos, ys, us, w[:steps], gain_ns)
 
 
 @dataclass
@@ -253,7 +265,8 @@ def _timed_run(row: RowResult, mpc: MPC, sc: Scenario, steps: int, cfg: RunConfi
         closed_loop(mpc, plant, w, d_in, d_out, min(cfg.warmup, steps))
     plant.reset(zeros)
     mpc.reset(u=zeros)
-    loop = closed_loop(mpc, plant, w, d_in, d_out, steps)
+    gain = mpc.unconstrained_gain() if cfg.floors else None
+    loop = closed_loop(mpc, plant, w, d_in, d_out, steps, gain)
     infos = loop.infos
     row.step_ns.append(loop.step_ns)
     row.solve_s.append(np.array([i.solve_time for i in infos]))
@@ -268,9 +281,10 @@ def _timed_run(row: RowResult, mpc: MPC, sc: Scenario, steps: int, cfg: RunConfi
         dev, sequence = _offline(row, mpc, infos, cfg.reference)
         if cfg.reference:
             row.deviation.append(dev)
+        if gain is not None and loop.gain_ns is not None:
+            row.gain_ns.append(loop.gain_ns)
+            row.gain_shape = list(gain.shape)
         if cfg.floors:
-            data = np.stack([np.concatenate([i.reference, i.history]) for i in infos])
-            row.gain_shape = _gain_floor(row, mpc, data)
             _bare_floor(row, mpc, sequence)
 
 
@@ -297,13 +311,6 @@ def limits_metrics(row: RowResult, lim: Any, u: np.ndarray, y: np.ndarray) -> No
             float(np.max(lim.y_min - y, initial=0.0)), float(np.max(y - lim.y_max, initial=0.0))
         )
         row.y_excess = max(row.y_excess or 0.0, exc)
-
-
-def _gain_floor(row: RowResult, mpc: MPC, data: np.ndarray) -> list[int]:
-    """Time ``K d`` over this run's data, ``K = R1^{-1} K_c1`` (the whole plan)."""
-    K = mpc.unconstrained_gain()
-    row.gain_ns.append(floor.time_gain_floor(K, list(data)))
-    return list(K.shape)
 
 
 def reference_solver_for(P: Any) -> str | None:
