@@ -246,29 +246,37 @@ def test_vectors_within_the_range_whose_square_sum_is_beyond_it_go_the_general_w
 @pytest.mark.parametrize("side", [1 - 1e-6, 1 + 1e-6])
 def test_the_scalar_routes_anchor_is_a_proof_and_no_more(side):
     """The fast-path test of the scalar route skips the product when ``d`` is within the
-    last evaluated smallest slack ``s_a`` of that step's ``d_a`` (every scaled row moves
-    by at most ``max|d - d_a|``).  At the worst direction for the tightest row, data at
-    ``(1 - 1e-6) s_a`` are accepted without the product, and at ``(1 + 1e-6) s_a`` the row
-    is missed: that step is a QP, on the general route too."""
+    anchor radius ``s_a`` of the last evaluated ``d_a`` (its smallest scaled slack less a
+    margin of 1e-9 relative; every scaled row moves by at most ``max|d - d_a|``).  At the
+    worst direction for the tightest row, data at ``(1 - 1e-6) s_a`` are accepted without
+    the product; at ``(1 + 1e-6)`` times the row's own slack the row is missed: that step is
+    a QP, on the general route too."""
     mpc = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
     for _ in range(3):
         mpc.step(0.0, 0.0)
     assert mpc.last.path == "fast" and mpc._anchor is not None
     d_a, s_a = mpc._anchor
     Fs, cs = mpc._lean[2], mpc._lean[3]
-    i = int(np.argmin(cs - Fs @ d_a))
-    target = np.array(d_a) + side * s_a * np.sign(Fs[i])
+    slack = cs - Fs @ d_a
+    i = int(np.argmin(slack))
+    assert 0 < s_a < slack[i]
+    reach = (1 - 1e-6) * s_a if side < 1 else (1 + 1e-6) * slack[i]
+    target = np.array(d_a) + reach * np.sign(Fs[i])
     o1 = mpc._lean[1]
     hist = np.concatenate([target[2:o1], [target[o1 - 1]], target[o1:]])
     twin = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
     for c in (mpc, twin):
         c.restore({**mpc.state(), "history": hist})
     assert mpc._anchor == (d_a, s_a)  # a proof for any data: kept across restore
+    calls = []
+    exact = type(mpc)._meets_rows
+    mpc._meets_rows = lambda *a: calls.append(1) or exact(mpc, *a)  # counts evaluations
     mpc.step(float(target[1]), float(target[0]))
     twin.step([float(target[1])], [float(target[0])])
     assert mpc.last.history.tolist()[: o1 - 1] == target[1:o1].tolist()  # the data built
     expected = "fast" if side < 1 else "qp"
     assert mpc.last.path == twin.last.path == expected
+    assert len(calls) == (0 if side < 1 else 1)  # inside the anchor: no product at all
 
 
 def test_new_limits_drop_the_anchor():

@@ -153,9 +153,12 @@ class Runtime:
         lean = (predictor.form == "incremental" and self.finite_by_bound and K.size > 0
                 and np.linalg.cond(fp.R) <= COND_MAX)
         self.first = np.ascontiguousarray(K[: predictor.nu]) if lean else None
-        #: with limits and the fast path: its test fused with the first move (``S d``)
-        self.fused = fp.fused_rows(COND_MAX) if (
+        #: with limits and the fast path: the first move and the scaled limit rows in one
+        #: product, ``S = [K_1; F_s]``, and the rows' bounds ``c_s``
+        rows = fp.scaled_rows(COND_MAX) if (
             lean and constrained and options["fast_path"]) else None
+        self.fused = None if rows is None else (
+            np.ascontiguousarray(np.vstack([K[: predictor.nu], rows[0]])), rows[1])
 
 
 #: Largest condition number of ``R1`` for which the lean routes use a folded first-move

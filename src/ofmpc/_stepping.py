@@ -10,6 +10,7 @@ the history and keeps the record of the step.
 
 from __future__ import annotations
 
+import math
 import time
 from operator import mul, sub
 from typing import Any
@@ -164,12 +165,25 @@ class Stepping(QPSteps):
         ``s_a - max|d - d_a|``.  This evaluation sets the anchor (when ``anchored``).
         """
         slack = float((cs - Fs.dot(d)).min())
-        if not slack >= 0.0:  # (NaN included)
-            self._anchor = None
+        tol = _BORDER * (1.0 + max(map(abs, d)))
+        if slack > tol:
+            if anchored:  # the margin kept: inside the anchor the exact test agrees too
+                self._anchor = (d, slack - tol)
+            return True
+        self._anchor = None
+        if slack < -tol:
             return False
-        if anchored:
-            self._anchor = (d, slack)
-        return True
+        dn = np.array(d)  # within rounding of a limit (or NaN): the plan itself decides
+        return self._meets_exactly(dn, dn[1:])
+
+    def _meets_exactly(self, dn: np.ndarray, hn: np.ndarray) -> bool:
+        """The fast-path test on the plan itself (:meth:`FastPath.meets_limits`).
+
+        Where the scaled rows put the plan within ``_BORDER`` (relative) of a limit, their
+        folded rounding could decide otherwise than the general route: this test is its.
+        """
+        fp = self.fastpath
+        return fp.meets_limits(fp.plan_of(dn)[0], hn)
 
     def _lean_qp(self, d: list[float], t0: float) -> np.ndarray:
         """A scalar-route step whose unconstrained plan misses a limit: the array route."""
@@ -207,7 +221,9 @@ class Stepping(QPSteps):
                                     self._options["time_limit"])
             ts = time.perf_counter()  # the fast-path test and the first move: one product
             out = fused[0].dot(dn)
-            if not (out <= fused[1]).all():  # a limit missed: the QP ladder
+            slack = float((fused[1] - out[pred.nu :]).min())
+            tol = _BORDER * (1.0 + math.sqrt(ddot(dn, dn)))
+            if not slack > tol and (slack < -tol or not self._meets_exactly(dn, hn)):
                 return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
                                     self._options["time_limit"], True)
             solve_time = time.perf_counter() - ts
@@ -344,6 +360,10 @@ class Stepping(QPSteps):
             np.zeros(nu), z, Status.OPTIMAL, "hold", "hold", "", 0, 0.0, 0.0, "", None,
             self.problem, d_used, None, None))
 
+
+#: Relative distance to a limit within which the lean routes' folded rows leave the
+#: fast-path decision to the plan itself (:meth:`Stepping._meets_exactly`).
+_BORDER = 1e-9
 
 _QR_SOLVED = Solution(x=np.zeros(0), status=Status.OPTIMAL, raw_status="solved")
 

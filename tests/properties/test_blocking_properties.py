@@ -170,3 +170,34 @@ def test_backends_agree_on_a_flat_blocked_horizon():
                       y_max=0.19552362390791672))
     inv.assert_backends_agree(s.mpc(), ["daqp", "osqp"], s.plant, 40,
                               allow_fallback=FALLS_BACK, **s.signals)
+
+
+# Found by the dev profile (and there on the tree before this session's step changes too):
+# over-actuated 2 x 3, N = 3, blocks (2, 1), u_0 resting on its upper limit.  The loop
+# settles, but slowly: |w - y| is still 2.1e-6 after 142 samples (bound 1e-6), with the
+# plans verified on every step.  Kept until the harness's settling budget accounts for the
+# slow mode an active limit leaves (or the controller converges faster there).
+_Z = [[0.0, 0.0], [0.0, 0.0]]
+_B1 = [[0.13608276348795434, -0.22881973810254064, -0.08908708063747478],
+       [0.06804138174397717, 0.14547859349066158, 0.0445435403187374]]
+_B2 = [[0.13608276348795434, 0.05985539649227222, -0.08908708063747478],
+       [0.06804138174397717, 0.14547859349066158, 0.0445435403187374]]
+
+
+@needs_qp
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "over-actuated, blocked, a limit active: |w - y| 2.1e-6 after 142 samples (bound 1e-6), "
+    "a slow tail; found by the dev profile"))
+def test_offset_free_with_an_active_limit_and_blocks_settles_slowly():
+    import numpy as np
+
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    model = ARXModel(A=[_Z, _Z, _Z], B=[_B1, _B2, _B2])
+    s = Scenario(model=model, plant=model, tuning=Tuning(N=3, Nu=(2, 1), No=0, Qy=1.0, Qu=1.0),
+                 steps=80, reference=np.ones((80, 2)), input_disturbance=np.zeros((80, 3)),
+                 output_disturbance=np.zeros((80, 2)),
+                 limits=Limits(du_min=-1.0, du_max=1.0, u_min=[-1.0, -1.0, -1.534522483824849],
+                               u_max=[2.5744897427831788, 1.4343073414159542, 0.125]))
+    inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)

@@ -196,3 +196,21 @@ def test_generated_step_on_degenerate_over_actuated_limits(case):
                  limits=Limits(du_min=-0.125, du_max=1.0, u_min=u_min, u_max=u_max,
                                y_min=-1.5, y_max=0.5))
     test_generated_step_equals_python.hypothesis.inner_test(s)
+
+
+def test_generated_step_equals_python_with_the_plan_on_a_limit():
+    """Found by the dev profile: one output, two inputs, the plan on a limit to rounding at
+    step 40.  The lean route's folded rows said "missed" where the plan itself (and the
+    generated step) met the limit; the lean routes now leave a decision within 1e-9 of a
+    limit to the plan itself, and the paths agree."""
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    model = ARXModel(A=[[[0.0]]], B=[[[0.8682431421244592, 0.49613893835683387]]])
+    s = Scenario(model=model, plant=model, tuning=Tuning(N=2, Nu=1, No=0, Qy=1.0, Qu=1.0),
+                 steps=80, reference=np.ones((80, 1)), input_disturbance=np.zeros((80, 2)),
+                 output_disturbance=np.zeros((80, 1)),
+                 limits=Limits(du_min=[-1.0, -1.0], du_max=[0.25, 0.25], u_min=[-1.0, -1.0],
+                               u_max=[0.9932431421244592, 0.6211389383568339], y_min=[-0.5],
+                               y_max=[1.5]))
+    test_generated_step_equals_python.hypothesis.inner_test(s)

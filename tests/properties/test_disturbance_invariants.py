@@ -237,3 +237,37 @@ def test_backends_agree_on_a_degenerate_soft_limit_after_a_v_step(case):
     v[1:] = 1.0
     inv.assert_backends_agree(mpc, ["daqp", backend], model, 40, reference=0.0,
                               measured_disturbance=v)
+
+
+# Found by the dev profile (and there on the tree before this session's step changes too):
+# over-actuated 2 x 3, N = 12, Nu = 1, a measured disturbance stepping to 1 at k = 1; the
+# loop comes to rest with u_0 and u_2 on their lower limits and both outputs off target
+# (|w - y| = 1.55), every step a verified QP plan with du = 0.  The harness judged the
+# steady state allowed by the limits; a stuck constrained equilibrium of the one-move
+# horizon, or a steady-state test that misses the disturbance: not resolved.
+_AV = [[[-1.953368632565967, 0.0], [0.0, 0.0]], [[1.2891843162829835, 0.0], [0.0, 0.0]],
+       [[-0.28125, 0.0], [0.0, 0.0]]]
+_BV1 = [[-0.2577195024705511, -0.008955428486712349, -0.005484057555107546],
+        [0.13608276348795434, 0.28721347895177635, -0.10050378152592121]]
+_BV2 = [[0.1511360983307394, -0.008955428486712349, -0.005484057555107546],
+        [0.13608276348795434, 0.28721347895177635, -0.10050378152592121]]
+_BVV = [[[-0.018188561239005512], [-0.3333333333333333]]] * 3
+
+
+@needs_qp
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "over-actuated, Nu = 1, a measured disturbance step: at rest with two inputs on their "
+    "limits and |w - y| = 1.55, every plan verified; found by the dev profile"))
+def test_offset_free_with_limits_and_a_measured_disturbance_on_two_limits():
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    model = ARXModel(A=_AV, B=[_BV1, _BV2, _BV2], Bv=_BVV)
+    v = np.ones((80, 1))
+    v[0] = 0.0
+    s = Scenario(model=model, plant=model, tuning=Tuning(N=12, Nu=1, No=0, Qy=1.0, Qu=1.0),
+                 steps=80, reference=np.zeros((80, 2)), input_disturbance=np.zeros((80, 3)),
+                 output_disturbance=np.zeros((80, 2)), measured_disturbance=v,
+                 limits=Limits(du_min=-1.0, du_max=1.0, u_min=[-1.0, -1.0, -1.603022689155527],
+                               u_max=[2.224744871391589, 1.3692744729379986, 1.0]))
+    inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)
