@@ -167,9 +167,10 @@ def test_invariant_limits_respected_with_a_noise_filter_on_generated(s):
 # -- found by the properties (HYPOTHESIS_PROFILE=dev) ----------------------------------------
 # Over-actuated (2 outputs, 3 inputs), N = 3, No = 1, soft output and hard input limits at
 # their bounds: once the generated step took the fast path where Python solved a QP (a
-# borderline fast-path test, the plan on a limit to rounding), once the moves differ by
-# 8.9e-7 on the same path (two verified plans of a degenerate problem).  Kept until the
-# generated QP and the Python check resolve such sets alike.
+# borderline fast-path test, the plan on a limit to rounding: a tie, now recognised by
+# lockstep), once the moves differ by 8.9e-7 on the same path (two verified plans of a
+# degenerate problem; kept until the generated QP and the Python check resolve such sets
+# alike).
 _OVER = {
     "path": ([0.408248290463863, -0.2672612419124244, -0.10910894511799618,
               0.2041241452319315, 0.4008918628686366, -0.2182178902359924], 1, 2.0,
@@ -180,22 +181,37 @@ _OVER = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(_OVER))
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "over-actuated, limits at their bounds: a borderline fast-path test (C fast, Python "
-    "qp) and moves 8.9e-7 apart on a degenerate QP; found by the dev profile"))
-def test_generated_step_on_degenerate_over_actuated_limits(case):
+def _over(case):
     from ofmpc import ARXModel, Limits
     from ofmpc.testing._cases import Scenario, Tuning
 
     b, Nu, Qy, u_min, u_max = _OVER[case]
     model = ARXModel(A=np.zeros((1, 2, 2)), B=np.array(b).reshape(1, 2, 3))
-    s = Scenario(model=model, plant=model, tuning=Tuning(N=3, Nu=Nu, No=1, Qy=Qy, Qu=1.0),
-                 steps=80, reference=-np.ones((80, 2)), input_disturbance=np.zeros((80, 3)),
-                 output_disturbance=np.zeros((80, 2)),
-                 limits=Limits(du_min=-0.125, du_max=1.0, u_min=u_min, u_max=u_max,
-                               y_min=-1.5, y_max=0.5))
-    test_generated_step_equals_python.hypothesis.inner_test(s)
+    return Scenario(model=model, plant=model, tuning=Tuning(N=3, Nu=Nu, No=1, Qy=Qy, Qu=1.0),
+                    steps=80, reference=-np.ones((80, 2)), input_disturbance=np.zeros((80, 3)),
+                    output_disturbance=np.zeros((80, 2)),
+                    limits=Limits(du_min=-0.125, du_max=1.0, u_min=u_min, u_max=u_max,
+                                  y_min=-1.5, y_max=0.5))
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "over-actuated, limits at their bounds: moves 8.9e-7 apart on a degenerate QP (two "
+    "verified plans); found by the dev profile"))
+def test_generated_step_on_degenerate_over_actuated_limits():
+    test_generated_step_equals_python.hypothesis.inner_test(_over("moves"))
+
+
+def test_a_fast_qp_tie_on_a_limit_is_no_disagreement():
+    """The "path" case of the dev profile: C fast, Python QP, the plan on a limit to
+    rounding and the same move.  Either path is right there (lockstep's ``ties``); a
+    disagreement off a limit still counts (test_generated_step_equals_python)."""
+    s = _over("path")
+    mpc = s.mpc()
+    w, d_in, d_out = _signals(s, s.steps)
+    out = lockstep(mpc, compile(mpc), s.plant, w, s.steps, d_in=d_in, d_out=d_out)
+    assert out.ties and not out.disagreements
+    assert all(set(out.paths[k]) == {"fast", "qp"} for k in out.ties)
+    assert out.worst <= 1e-9 * max(1.0, float(np.abs(out.u).max()))
 
 
 def test_generated_step_equals_python_with_the_plan_on_a_limit():
@@ -214,3 +230,27 @@ def test_generated_step_equals_python_with_the_plan_on_a_limit():
                                u_max=[0.9932431421244592, 0.6211389383568339], y_min=[-0.5],
                                y_max=[1.5]))
     test_generated_step_equals_python.hypothesis.inner_test(s)
+
+
+def test_a_tie_needs_the_plan_on_a_limit_the_same_move_and_both_optimal():
+    """lockstep's tie is narrow: a plan off its limits, different moves, another pair of
+    paths or a non-optimal status is a disagreement."""
+    from ofmpc import MPC, ARXModel, Limits
+    from ofmpc.codegen._lockstep import tie
+
+    model = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+    mpc = MPC(model, N=10, limits=Limits(du_min=-0.05, du_max=0.05, u_min=-1.0, u_max=1.0))
+    mpc.step(0.0, 0.0)  # at rest: the plan (zero) far inside every limit
+    info, ok = mpc.last, ("optimal", "optimal")
+    assert info.path == "fast"
+    assert not tie(mpc, info, ("fast", "qp"), ok, 0.0)
+    u = 0.0
+    for _ in range(40):  # a reference step: the rate limit binds, then releases
+        u = float(mpc.step(0.0, 1.0)[0])
+        if mpc.last.path == "qp":
+            break
+    info = mpc.last
+    assert info.path == "qp" and abs(u) > 0
+    assert not tie(mpc, info, ("fast", "qp"), ok, 0.0)  # the unconstrained plan violates
+    assert not tie(mpc, info, ("fast", "fallback"), ok, 0.0)
+    assert not tie(mpc, info, ("fast", "qp"), ("optimal", "inaccurate"), 0.0)

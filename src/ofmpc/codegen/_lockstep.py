@@ -27,6 +27,10 @@ class Lockstep:
         The Python controller's inputs (the loop's), shape ``(steps, nu)``.
     y
         The measured outputs given to both, shape ``(steps, ny)``.
+    ties
+        Steps where one took the fast path and the other a QP while the unconstrained
+        plan lay on a limit to rounding (``|max(W v + E h - c)| <= TIE`` relative) and
+        both applied the same move: either path is right there, and rounding decides.
     """
 
     deviation: np.ndarray
@@ -35,6 +39,7 @@ class Lockstep:
     iterations: np.ndarray
     u: np.ndarray
     y: np.ndarray
+    ties: frozenset[int] = frozenset()
 
     @property
     def worst(self) -> float:
@@ -43,9 +48,30 @@ class Lockstep:
 
     @property
     def disagreements(self) -> list[int]:
-        """Steps whose path or status differ."""
+        """Steps whose path or status differ (a tie on a limit excepted: :attr:`ties`)."""
         return [k for k, (p, s) in enumerate(zip(self.paths, self.statuses, strict=True))
-                if p[0] != p[1] or s[0] != s[1]]
+                if (p[0] != p[1] or s[0] != s[1]) and k not in self.ties]
+
+
+#: Relative distance of the unconstrained plan to a limit within which a fast/QP
+#: disagreement of two implementations is a tie (:attr:`Lockstep.ties`).
+TIE = 1e-9
+
+
+def tie(mpc: Any, info: Any, paths: tuple[str, str], statuses: tuple[str, str],
+        dev: float) -> bool:
+    """Whether a step's fast/QP disagreement is a tie on a limit (same move, plan on it).
+
+    ``info``: the Python controller's record of the step; ``dev``: ``max |u - u_c|``.
+    """
+    if set(paths) != {"fast", "qp"} or set(statuses) != {"optimal"}:
+        return False
+    fp, h = mpc.fastpath, info.history
+    if not fp.c.size or dev > TIE * max(1.0, float(np.abs(info.u).max())):
+        return False
+    v = fp.plan_of(np.concatenate([info.reference, h]))[0]
+    margin = (fp.W @ v + fp.E @ h - fp.c) / np.maximum(1.0, np.abs(fp.c))
+    return abs(float(margin.max())) <= TIE
 
 
 def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: int, *,
@@ -89,6 +115,7 @@ def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: i
     dev, iters = np.empty(steps), np.empty(steps, dtype=int)
     us, ys = np.empty((steps, nu)), np.empty((steps, ny))
     paths, statuses = [], []
+    ties: set[int] = set()
     applied = applied_c = None
     for k in range(steps):
         y = p.output() + d_out[k]
@@ -102,6 +129,9 @@ def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: i
         iters[k] = stepper.iterations
         paths.append((info.path, stepper.path))
         statuses.append((info.status.value, stepper.status.value if stepper.status else ""))
+        if info.path != stepper.path and sync and tie(mpc, info, paths[-1], statuses[-1],
+                                                      dev[k]):
+            ties.add(k)
         if u_applied is not None:
             applied = np.asarray(u_applied(u), dtype=float)
             applied_c = np.asarray(u_applied(uc), dtype=float)
@@ -109,4 +139,4 @@ def lockstep(mpc: Any, stepper: CompiledMPC, plant: Any, w: np.ndarray, steps: i
         if not sync:
             q.advance((uc if applied_c is None else applied_c) + d_in[k])
         us[k], ys[k] = u, y
-    return Lockstep(dev, paths, statuses, iters, us, ys)
+    return Lockstep(dev, paths, statuses, iters, us, ys, frozenset(ties))

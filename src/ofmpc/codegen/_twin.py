@@ -14,6 +14,7 @@ import numpy as np
 
 from ..exceptions import MeasurementError
 from ._extract import rerecord
+from ._lockstep import tie
 from ._stepper import CompiledMPC, load_state
 
 
@@ -98,7 +99,9 @@ class LockstepMPC:
         if not gap <= self._tol * max(1.0, float(np.abs(u_py).max())):
             raise AssertionError(f"step {info.k}: generated u = {u}, Python u = {u_py} "
                                  f"(|gap| {gap:.3g}, path {info.path})")
-        if (info.path, info.status) != (self._c.path, self._c.status):
+        statuses = (info.status.value, self._c.status.value if self._c.status else "")
+        if ((info.path, info.status) != (self._c.path, self._c.status)
+                and not tie(self._mpc, info, (info.path, self._c.path), statuses, gap)):
             raise AssertionError(f"step {info.k}: generated path/status {self._c.path}/"
                                  f"{self._c.status}, Python {info.path}/{info.status}")
         self._sync()
