@@ -104,12 +104,12 @@ def _fingerprint_ignored(mp: pytest.MonkeyPatch) -> None:
 
 
 def _lean_test_accepts_every_plan(mp: pytest.MonkeyPatch) -> None:
-    fused = FastPath.fused_rows
+    scaled = FastPath.scaled_rows
 
-    def blind(self, cond_max=1e8):
-        out = fused(self, cond_max)
+    def blind(self):
+        out = scaled(self)
         return None if out is None else (out[0], np.full(out[1].shape, np.inf))
-    mp.setattr(FastPath, "fused_rows", blind)
+    mp.setattr(FastPath, "scaled_rows", blind)
 
 
 MUTANTS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {

@@ -288,3 +288,22 @@ def test_new_limits_drop_the_anchor():
     assert mpc._anchor is None
     mpc.step(0.0, 0.0)
     assert mpc.last.path == "fast" and mpc._anchor is not None
+
+
+@pytest.mark.parametrize("limits", [None, ROUTE_LIMITS])
+def test_an_ill_conditioned_factor_keeps_the_back_substitution(monkeypatch, limits):
+    """Beyond ``COND_MAX`` (here lowered below ``cond(R1)``) no lean route folds
+    ``R1^{-1}``: floats, vectors and lists all take the per-step back substitution, and
+    the moves are bit for bit the general route's."""
+    from ofmpc import _setup
+
+    monkeypatch.setattr(_setup, "COND_MAX", 1.0)
+    a, b = MPC(PAPER, N=10, limits=limits), MPC(PAPER, N=10, limits=limits)
+    assert a._lean is None and a._first is None and a._fused is None
+    y = y1 = u1 = 0.0
+    for k in range(60):
+        w = 1.0 if k < 30 else -0.5
+        ua, ub = a.step(y, w), b.step([y], [w])
+        assert ua.tolist() == ub.tolist() and a.last.path == b.last.path
+        u = float(ua[0])
+        y, y1, u1 = 1.81 * y - 0.82 * y1 + 0.0047 * u + 0.0044 * u1 + 0.01, y, u

@@ -146,19 +146,18 @@ class Runtime:
         self.scalar = (predictor.ny == 1 and predictor.nu == 1 and type(predictor) is Predictor
                        and predictor.form == "incremental" and not predictor._p
                        and predictor.history_size == 2 * predictor.n + 1)
-        self.lean = _lean(predictor, P, fp, K, options, constrained) if (
-            self.scalar and self.finite_by_bound) else None
-        #: the vector route's first-move map ``K_1`` (``du_k = K_1 d``; the plan is formed
-        #: when read), where the plan is proved finite and ``R1`` is well conditioned
+        #: the lean routes: the first move from the folded map ``K_1`` (the plan formed
+        #: when read), where the plan is proved finite and ``R1`` is well conditioned;
+        #: with limits and the fast path, the limit rows folded too (``S = [K_1; F_s]``)
         lean = (predictor.form == "incremental" and self.finite_by_bound and K.size > 0
                 and np.linalg.cond(fp.R) <= COND_MAX)
+        rows = fp.scaled_rows() if lean and constrained and options["fast_path"] else None
+        if constrained and rows is None:  # limits whose test is not folded: the general way
+            lean = False
         self.first = np.ascontiguousarray(K[: predictor.nu]) if lean else None
-        #: with limits and the fast path: the first move and the scaled limit rows in one
-        #: product, ``S = [K_1; F_s]``, and the rows' bounds ``c_s``
-        rows = fp.scaled_rows(COND_MAX) if (
-            lean and constrained and options["fast_path"]) else None
         self.fused = None if rows is None else (
             np.ascontiguousarray(np.vstack([K[: predictor.nu], rows[0]])), rows[1])
+        self.lean = _lean(predictor, P, K, options, rows) if lean and self.scalar else None
 
 
 #: Largest condition number of ``R1`` for which the lean routes use a folded first-move
@@ -171,23 +170,16 @@ COND_MAX = 1e8
 ANCHOR_MAX = 16
 
 
-def _lean(predictor: Any, P: ProblemData, fp: FastPath, K: np.ndarray,
-          options: dict[str, Any], constrained: bool) -> tuple[Any, ...] | None:
+def _lean(predictor: Any, P: ProblemData, K: np.ndarray, options: dict[str, Any],
+          rows: tuple[np.ndarray, np.ndarray] | None) -> tuple[Any, ...]:
     """The scalar route's set-up (:meth:`Stepping._step1`).
 
-    ``(k_1, o1, F_s, c_s, lim1, anchored, data_range, limit_tol)``:
-
-    ``k_1`` is the first row of the plan map as Python floats (``du_k = k_1 . d``), ``o1``
-    the slot of ``u_{k-1}`` in ``d``; with limits, ``(F_s, c_s)`` are the fast-path rows
-    scaled to unit norm (:meth:`FastPath.scaled_rows`), ``anchored`` whether ``d`` is
-    short enough for the distance test.  None where the route does not apply: limits
-    without the fast path (every step a QP), or an ``R1`` too ill-conditioned to fuse.
+    ``(k_1, o1, F_s, c_s, lim1, anchored, data_range, limit_tol)``: ``k_1`` is the first
+    row of the plan map as Python floats (``du_k = k_1 . d``), ``o1`` the slot of
+    ``u_{k-1}`` in ``d``; with limits, ``(F_s, c_s)`` are the fast-path rows scaled to unit
+    norm (:meth:`FastPath.scaled_rows`, else None), ``anchored`` whether ``d`` is short
+    enough for the distance test.
     """
-    rows = None
-    if constrained:
-        rows = fp.scaled_rows(COND_MAX) if options["fast_path"] else None
-        if rows is None:
-            return None
     Fs, cs = rows if rows is not None else (None, None)
     anchored = 1 + predictor.history_size <= ANCHOR_MAX
     return (K[0].tolist(), predictor._o + 1, Fs, cs, P.lim1, anchored,

@@ -14,10 +14,10 @@ with ``u_{k-1}``, which is part of ``h``, and the output rows whose bounds move 
 ``f = M h``).  Such a plan of the unconstrained problem is the QP optimum.
 
 The controller's lean routes (:mod:`ofmpc._stepping`) need the plan only when it is read:
-with ``K = R1^{-1} K_c1`` folded once, one product ``[K_1; W K + [0 E]] d`` gives the first
-move and every limit row at once (:meth:`FastPath.fused_rows`); the SISO route keeps the
-rows scaled to unit norm (:meth:`FastPath.scaled_rows`), whose smallest slack bounds how
-far the next data may move before any row can be missed.
+with ``K = R1^{-1} K_c1`` folded once, every limit row becomes a row of the data, scaled
+to unit norm (:meth:`FastPath.scaled_rows`): one product with the first move's rows gives
+the move and every slack at once, and the smallest slack bounds how far the next data may
+move before any row can be missed.
 """
 
 from __future__ import annotations
@@ -143,45 +143,29 @@ class FastPath:
         lhs += self.E.dot(h)
         return bool((lhs <= self.c).all())
 
-    def fused_rows(self, cond_max: float = 1e8) -> tuple[np.ndarray, np.ndarray] | None:
-        """The fast-path test and the first move as one product: ``(S, cx)`` or None.
+    def scaled_rows(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Every limit row as a row of the data, scaled to unit 1-norm: ``(F_s, c_s)``.
 
-        ``S = [K_1; W K + [0 E]]`` with ``K = R1^{-1} K_c1`` (``K_1`` its first ``nu``
-        rows): ``S d`` is the first move of the unconstrained plan, then every limit row
-        of :meth:`meets_limits` at that plan, and the test is ``S d <= cx`` with
-        ``cx = [inf; c]``.  The rows differ from ``W v + E h`` by rounding amplified by
-        at most the condition number of ``R1``; None when that exceeds ``cond_max`` (the
-        caller then tests the plan itself).
+        With ``K = R1^{-1} K_c1`` folded in, row ``i`` of ``F = W K + [0 E]`` is row ``i``
+        of :meth:`meets_limits` at the unconstrained plan of ``d = [w; h]``; it holds iff
+        ``c_s,i - F_s,i d >= 0``, and that slack is a distance: it shrinks by at most
+        ``max|d' - d|`` from ``d`` to any ``d'``.  The rows differ from ``W v + E h`` by
+        rounding amplified by at most the condition number of ``R1`` (the caller decides
+        whether that is small enough).  Rows with ``F_i = 0`` (constant) are dropped when
+        they hold; None when one cannot hold (the QP decides every step) or there are no
+        rows.
         """
-        if not self.c.size or np.linalg.cond(self.R) > cond_max:
+        if not self.c.size:
             return None
         P = self.data.predictor
-        K = self.gain_matrix()
-        F = self.W @ K
+        F = self.W @ self.gain_matrix()
         F[:, P.ny :] += self.E  # d = [w; h]
-        S = np.ascontiguousarray(np.vstack([K[: P.nu], F]))
-        return S, np.concatenate([np.full(P.nu, np.inf), self.c])
-
-    def scaled_rows(self, cond_max: float = 1e8) -> tuple[np.ndarray, np.ndarray] | None:
-        """The limit rows of :meth:`fused_rows` scaled to unit 1-norm: ``(F_s, c_s)``.
-
-        Row ``i`` of ``F = W K + [0 E]`` holds at ``d`` iff ``c_s,i - F_s,i d >= 0``, and
-        that slack is a distance: it shrinks by at most ``max|d' - d|`` from ``d`` to any
-        ``d'``.  Rows with ``F_i = 0`` (constant) are dropped when they hold; None when one
-        cannot hold (no plan meets it: the QP decides every step), or as in
-        :meth:`fused_rows`.
-        """
-        fused = self.fused_rows(cond_max)
-        if fused is None:
-            return None
-        nu = self.data.predictor.nu
-        F, c = fused[0][nu:], fused[1][nu:]
         norm = np.abs(F).sum(axis=1)
         keep = norm > 0
-        if (c[~keep] < 0).any():
+        if (self.c[~keep] < 0).any():
             return None
         return (np.ascontiguousarray(F[keep] / norm[keep, None]),
-                np.ascontiguousarray(c[keep] / norm[keep]))
+                np.ascontiguousarray(self.c[keep] / norm[keep]))
 
     def gain_matrix(self, first_move: bool = False) -> np.ndarray:
         """``K = R1^{-1} K_c1`` of the plan ``v = K d`` (new); ``first_move``: first rows."""

@@ -2,9 +2,9 @@
 
 A SISO controller fed ``(1,)`` float arrays (as :func:`ofmpc.simulate` does) takes the
 scalar route: the first move from the first-row gain ``k_1 . d``, with limits the
-fast-path test fused into one product ``S d <= cx`` (:meth:`FastPath.fused_rows`), the
+fast-path test fused into one product of its scaled rows (:meth:`FastPath.scaled_rows`), the
 plan formed only when read.  MIMO controllers fed float vectors take the vector route
-(``du = K_1 d``; with limits the same fused test, ``S d <= cx``).  Replaying the same
+(``du = K_1 d``; with limits the same rows, in one product with ``K_1``).  Replaying the same
 data with ``u_applied`` takes the general route (back substitution, the fast-path test on
 the plan itself): the moves, paths and plans must agree to rounding, and each lean
 decision must be the exact test's.
