@@ -37,3 +37,18 @@ def rng() -> np.random.Generator:
 def paper_model() -> ofmpc.ARXModel:
     """Eq. (34) as printed in the paper."""
     return ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+
+
+def small_box_qp(rng: np.random.Generator):
+    """A strictly convex QP of 5 variables, 3 rows in [-1, 1] and the box [-1, 1] (g = 0).
+
+    ``H = A^T A + 0.1 I`` and ``C`` drawn from ``rng``: the shared case of the tests that
+    compare a backend's entries (solve, solve_trusted, solve_lean) on the same QPs.
+    """
+    from ofmpc.solvers.base import QPData
+
+    A = rng.standard_normal((8, 5))
+    H = A.T @ A + 0.1 * np.eye(5)
+    C = rng.standard_normal((3, 5))
+    return QPData(H=H, g=np.zeros(5), C=C, l=-np.ones(3), u=np.ones(3), lb=-np.ones(5),
+                  ub=np.ones(5))

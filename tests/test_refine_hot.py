@@ -24,6 +24,8 @@ from ofmpc.refine import ActiveSetCheck, Verdict
 from ofmpc.solvers import Solution, Status, get_backend
 from ofmpc.solvers.base import QPData
 
+from .conftest import small_box_qp
+
 needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(), reason="needs daqp")
 INF2 = (np.full(2, -np.inf), np.full(2, np.inf))
 
@@ -236,11 +238,8 @@ def test_a_verdict_is_read_only_and_pickles_with_its_residuals():
 @needs_daqp
 def test_daqp_s_lean_route_is_its_trusted_solve():
     rng = np.random.default_rng(5)
-    A = rng.standard_normal((8, 5))
-    H = A.T @ A + 0.1 * np.eye(5)
-    C = rng.standard_normal((3, 5))
-    lb, ub = -np.ones(5), np.ones(5)
-    qp = QPData(H=H, g=np.zeros(5), C=C, l=-np.ones(3), u=np.ones(3), lb=lb, ub=ub)
+    qp = small_box_qp(rng)
+    lb, ub = qp.lb, qp.ub
     pub, lean = get_backend("daqp"), get_backend("daqp")
     pub.setup(qp)
     lean.setup(qp)

@@ -12,9 +12,8 @@ from ofmpc import MPC, ARXModel, Limits
 from ofmpc.exceptions import MeasurementError
 from ofmpc.refine import ActiveSetCheck
 from ofmpc.solvers import Status, get_backend
-from ofmpc.solvers.base import QPData
 
-from .conftest import random_stable_arx
+from .conftest import random_stable_arx, small_box_qp
 
 needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(), reason="needs daqp")
 PAPER = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
@@ -82,11 +81,7 @@ def test_the_solver_s_duals_are_a_second_guess():
 @needs_daqp
 def test_the_trusted_entry_solves_as_solve_does():
     rng = np.random.default_rng(3)
-    A = rng.standard_normal((8, 5))
-    H = A.T @ A + 0.1 * np.eye(5)
-    C = rng.standard_normal((3, 5))
-    qp = QPData(H=H, g=np.zeros(5), C=C, l=-np.ones(3), u=np.ones(3), lb=-np.ones(5),
-                ub=np.ones(5))
+    qp = small_box_qp(rng)
     pub, lean = get_backend("daqp"), get_backend("daqp")
     pub.setup(qp)
     lean.setup(qp)
