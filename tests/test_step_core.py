@@ -251,7 +251,8 @@ def test_the_scalar_routes_anchor_is_a_proof_and_no_more(side):
         mpc.step(0.0, 0.0)
     assert mpc.last.path == "fast" and mpc._anchor is not None
     d_a, s_a = mpc._anchor
-    Fs, cs = mpc._lean[2], mpc._lean[3]
+    S = mpc._lean[2]  # [-F_s, c_s]: the slacks are S [d; 1]
+    Fs, cs = -S[:, :-1], S[:, -1]
     slack = cs - Fs @ d_a
     i = int(np.argmin(slack))
     assert 0 < s_a < slack[i]

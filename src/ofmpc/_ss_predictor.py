@@ -205,6 +205,12 @@ class StateSpacePredictor:
             h[self._xs] = self._buf
         h[self.input_slice] = u
 
+    def shift_in(self, h: np.ndarray, u: np.ndarray, out: np.ndarray, y: np.ndarray) -> None:
+        """:meth:`measure` (primed) of ``h`` after :meth:`push_input` of ``u``, into ``out``."""
+        pushed = h.copy()  # h itself is not modified
+        self.push_input(pushed, u)
+        self.measure(pushed, out, y)
+
     def state_increment(self, h: np.ndarray) -> np.ndarray:
         """``dx_k`` (or its estimate) from the history ``h_k``."""
         return self.dx_map @ h

@@ -33,6 +33,7 @@ class Stepping(QPSteps):
     fastpath: Any
     _d_buf: np.ndarray
     _dl: list[float] | None
+    _du_pend: np.ndarray | None
     _d_next: np.ndarray
     _lazy: tuple[Any, Any] | None  # (d, du) of a lean step whose plan is not formed yet
     _plan_v: np.ndarray | None
@@ -59,7 +60,9 @@ class Stepping(QPSteps):
         raise NotImplementedError
 
     # The scalar route keeps d = [w; h] as a Python list (``_dl``) while it runs; the
-    # array buffer is brought up to date when anything else reads ``_d``.
+    # vector route leaves its u_k pending (``_du_pend``: the buffer holds the step's data,
+    # which its record shares).  Anything else that reads ``_d`` first brings the buffer
+    # up to date (a new one, for the vector route: the record's data stay as they were).
     @property
     def _d(self) -> np.ndarray:
         """The committed data ``d = [w; h]`` (the array buffer, in step with the list)."""
@@ -67,12 +70,17 @@ class Stepping(QPSteps):
         if dl is not None:
             self._d_buf[:] = dl
             self._dl = None
+        up = self._du_pend
+        if up is not None:
+            d = self._d_buf.copy()
+            self.predictor.push_input(d[self.predictor.ny :], up)
+            self._d_buf, self._du_pend = d, None
         return self._d_buf
 
     @_d.setter
     def _d(self, value: np.ndarray) -> None:
         self._d_buf = value
-        self._dl = None
+        self._dl = self._du_pend = None
 
     @property
     def _plan(self) -> np.ndarray | None:
@@ -119,12 +127,12 @@ class Stepping(QPSteps):
         limit goes to the QP ladder on the array route.  Plausible data cannot fail here:
         the plan is proved finite at set-up (:class:`~ofmpc._setup.Runtime`).
         """
-        k1, o1, Fs, cs, lim1, anchored, rng, ltol = self._lean  # type: ignore[misc]
+        k1, o1, S, lim1, anchored, rng, ltol = self._lean  # type: ignore[misc]
         if not (abs(y) <= rng and abs(w) <= rng):
             self._plausible(y, w, None)
         hl = self._dl
         if hl is None:
-            hl = self._d_buf.tolist()
+            hl = self._d.tolist()
         if self._primed:
             d = [w, y, *hl[1 : o1 - 1], *hl[o1:]]
         else:
@@ -132,11 +140,11 @@ class Stepping(QPSteps):
         ts = time.perf_counter()
         du = sum(map(mul, k1, d))
         anchor = self._anchor
-        if Fs is None:
+        if S is None:
             path = "unconstrained"
         elif anchor is not None and max(map(abs, map(sub, d, anchor[0]))) <= anchor[1]:
             path = "fast"  # every slack >= s_a - max|d - d_a| >= 0 (_meets_rows)
-        elif self._meets_rows(d, Fs, cs, anchored):
+        elif self._meets_rows(d, S, anchored):
             path = "fast"
         else:  # a limit missed: the QP ladder, on arrays
             return self._lean_qp(d, t0)
@@ -156,15 +164,15 @@ class Stepping(QPSteps):
         self._info = None
         return np.array((u,))
 
-    def _meets_rows(self, d: list[float], Fs: np.ndarray, cs: np.ndarray,
-                    anchored: bool) -> bool:
+    def _meets_rows(self, d: list[float], S: np.ndarray, anchored: bool) -> bool:
         """The scalar route's fast-path test, evaluated: the plan of ``d`` meets every row.
 
         :meth:`_step1` tests the anchor ``(d_a, s_a)`` first: the last data evaluated and
         their smallest slack, kept while ``s_a >= 0``; every slack at ``d`` is at least
         ``s_a - max|d - d_a|``.  This evaluation sets the anchor (when ``anchored``).
         """
-        slack = float((cs - Fs.dot(d)).min())
+        r = S.dot([*d, 1.0])  # c_s - F_s d (the constant folded in: no subtraction)
+        slack = float(r[r.argmin()])  # argmin: a third of min's cost here; NaN propagates
         tol = _BORDER * (1.0 + max(map(abs, d)))
         if slack > tol:
             if anchored:  # the margin kept: inside the anchor the exact test agrees too
@@ -208,7 +216,11 @@ class Stepping(QPSteps):
         ny = pred.ny
         dn = self._d_next
         hn = dn[ny:]
-        pred.measure(self._d[ny:], hn, y, self._primed)
+        up = self._du_pend
+        if up is None:
+            pred.measure(self._d[ny:], hn, y, self._primed)
+        else:  # the last lean step's u_k not yet in its data: both shifts in one pass
+            pred.shift_in(self._d_buf[ny:], up, hn, y)
         dn[:ny] = w
         x, rng = dn[: 2 * ny], self._options["data_range"]
         if not ddot(x, x) <= rng * rng:  # BLAS ddot: an overflow is inf, never a warning
@@ -221,13 +233,14 @@ class Stepping(QPSteps):
                                     self._options["time_limit"])
             ts = time.perf_counter()  # the fast-path test and the first move: one product
             out = fused[0].dot(dn)
-            slack = float((fused[1] - out[pred.nu :]).min())
+            r = fused[1] - out[pred.nu :]
+            slack = float(r[r.argmin()])  # (argmin, not min: NaN propagates the same)
             tol = _BORDER * (1.0 + math.sqrt(ddot(dn, dn)))
             if not slack > tol and (slack < -tol or not self._meets_exactly(dn, hn)):
                 return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
                                     self._options["time_limit"], True)
             solve_time = time.perf_counter() - ts
-            u_prev = hn[sl].copy()
+            u_prev = hn[sl].copy() if up is None else up
             du = self.problem.project(out[: pred.nu], u_prev)
             path = "fast"
         elif K1 is None or pred.form != "incremental" or not self._finite_by_bound:
@@ -237,19 +250,22 @@ class Stepping(QPSteps):
             ts = time.perf_counter()  # the first move only: du_k = K_1 d; the plan on demand
             du = K1.dot(dn)
             solve_time = time.perf_counter() - ts
-            u_prev = hn[sl]
+            u_prev = hn[sl] if up is None else up
             path = "unconstrained"
         u = u_prev + du  # a new array (u_prev may be a view of the buffer)
-        d_used = dn.copy()
-        self._d, self._d_next = dn, self._d
-        pred.push_input(hn, u)
-        self._lazy = (d_used, du)
+        # The commit: dn (this step's data) becomes the committed buffer as it is, with
+        # u_k pending (the next lean step shifts it in with y_{k+1}; anything else that
+        # reads _d forms the data with it first): no copy for the record, no shift now.
+        # dn is the spare again only two steps on, when this record is gone.
+        self._d_next = self._d_buf
+        self._d_buf, self._du_pend = dn, u
+        self._lazy = (dn, du)
         self._primed = True
         k = self.k
         self.k = k + 1
         self._record = (k, u, du, None, Status.OPTIMAL, "solved", path, "qr", 0, solve_time,
                         time.perf_counter() - t0, 0.0, "configured", None, self.problem,
-                        d_used, None, None, self._options["limit_tol"])
+                        dn, None, None, self._options["limit_tol"])
         self._info = None
         return u.copy()
 
@@ -273,7 +289,8 @@ class Stepping(QPSteps):
             u = z[:nu].copy()
             du = u - u_prev
         d_used = dn.copy()  # the record's copy, before u_k enters the history
-        self._d, self._d_next = dn, self._d
+        self._d_next = self._d_buf  # (up to date here, or the last vector step's data:
+        self._d = dn  # the spare, as its record goes now; a pending u_k is in dn)
         sol = out.solution
         return self._commit(hn, u, True, t0, (
             du, z, sol.status, sol.raw_status, out.path, out.backend, sol.iterations,

@@ -244,6 +244,20 @@ class Predictor:
         h[o + nu : raw] = h[o : raw - nu]  # overlapping slices: numpy buffers the copy
         h[o : o + nu] = u
 
+    def shift_in(self, h: np.ndarray, u: np.ndarray, out: np.ndarray, y: np.ndarray) -> None:
+        """:meth:`measure` (primed) of ``h`` after :meth:`push_input` of ``u``, into ``out``
+        (``h`` unchanged; four copies without a filter or measured disturbances)."""
+        ny, o, nu, raw = self.ny, self._o, self.nu, self.raw_size
+        if self._p or raw != h.size:
+            pushed = h.copy()
+            self.push_input(pushed, u)
+            self.measure(pushed, out, y)
+            return
+        out[:ny] = y
+        out[ny:o] = h[: o - ny]
+        out[o : o + nu] = u
+        out[o + nu :] = h[o : raw - nu]
+
     def _measure_filtered(self, h: np.ndarray, out: np.ndarray, y: np.ndarray,
                           primed: bool) -> None:
         """:meth:`measure` with a noise filter.
