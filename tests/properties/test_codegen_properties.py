@@ -202,16 +202,50 @@ def test_generated_step_on_degenerate_over_actuated_limits():
 
 
 def test_a_fast_qp_tie_on_a_limit_is_no_disagreement():
-    """The "path" case of the dev profile: C fast, Python QP, the plan on a limit to
-    rounding and the same move.  Either path is right there (lockstep's ``ties``); a
-    disagreement off a limit still counts (test_generated_step_equals_python)."""
+    """The "path" case of the dev profile: the plan on a limit to rounding (C fast, Python
+    QP there on the machine that found it).  Either path is right there (lockstep's
+    ``ties``); which one each implementation takes depends on the last bit of its
+    arithmetic (it changed with the BLAS kernel), so the test does not ask for a tie
+    itself: it checks that the case is on the border, that every border step is a tie
+    whichever path C takes, and that Python forced to the QP at each border decision (a
+    right answer there) still agrees with C.  A disagreement off a limit still counts
+    (test_generated_step_equals_python)."""
+    from ofmpc.codegen._lockstep import tie
+
     s = _over("path")
-    mpc = s.mpc()
     w, d_in, d_out = _signals(s, s.steps)
+    mpc = s.mpc()
     out = lockstep(mpc, compile(mpc), s.plant, w, s.steps, d_in=d_in, d_out=d_out)
-    assert out.ties and not out.disagreements
+    assert not out.disagreements
     assert all(set(out.paths[k]) == {"fast", "qp"} for k in out.ties)
     assert out.worst <= 1e-9 * max(1.0, float(np.abs(out.u).max()))
+    forced = s.mpc()
+    border: list[int] = []
+    # the plan within 1e-9 of a limit: the lean route leaves the decision to the plan
+    # itself (_meets_exactly); here it is forced to the QP
+    forced._meets_exactly = lambda dn, hn: border.append(forced.k) or False
+    out = lockstep(forced, compile(forced), s.plant, w, s.steps, d_in=d_in, d_out=d_out)
+    assert len(border) >= 10 and not out.disagreements
+    assert out.worst <= 1e-9 * max(1.0, float(np.abs(out.u).max()))
+    assert out.ties <= set(border)  # ties only where the plan is on a limit
+    # the border steps (QPs here) are ties had C gone fast: the tie rule measures the
+    # distance to the limit in its own units (47 of the 49 on the machine that wrote this)
+    from ofmpc.plants import as_plant
+
+    p = as_plant(s.plant, forced.model.dt)
+    p.reset(np.zeros(forced.nu))
+    forced.reset(u=np.zeros(forced.nu))
+    border.clear()
+    ties = 0
+    for k in range(s.steps):
+        y = p.output() + d_out[k]
+        u = forced.step(y, w[k])
+        if border and border[-1] == k:
+            info = forced.last
+            assert info.path == "qp"
+            ties += tie(forced, info, ("qp", "fast"), ("optimal", "optimal"), 0.0)
+        p.advance(u + d_in[k])
+    assert ties >= 10
 
 
 def test_generated_step_equals_python_with_the_plan_on_a_limit():
