@@ -39,7 +39,7 @@ predictor's attributes (``n, ny, nd, N, form, T, model``) and import nothing abo
 from __future__ import annotations
 
 import reprlib
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -138,7 +138,7 @@ def _value_columns(pred: Any) -> np.ndarray:
         ys: dict[int, np.ndarray] = {-i: np.zeros((ny, size)) for i in range(n)}
         out = np.empty((N, ny, size))
         for j in range(1, N + 1):
-            ys[j] = sum(Bv[i - 1] @ vs[j - i] - A[i - 1] @ ys[j - i] for i in range(1, n + 1))
+            ys[j] = _total(Bv[i - 1] @ vs[j - i] - A[i - 1] @ ys[j - i] for i in range(1, n + 1))
             out[j - 1] = ys[j]
         return out.reshape(N * ny, size)
     if p:  # the filtered disturbance v^f = v / T, past from its slots
@@ -152,7 +152,7 @@ def _value_columns(pred: Any) -> np.ndarray:
     dy: dict[int, np.ndarray] = {j: np.zeros((ny, size)) for j in range(1 - n, 1)}
     yf = {j: np.zeros((ny, size)) for j in range(-m, 1)}
     for j in range(1, N + 1):  # eq. (11), (15)-(17): only the disturbance moves
-        dy[j] = sum(Bv[i - 1] @ dv[j - i] - A[i - 1] @ dy[j - i] for i in range(1, n + 1))
+        dy[j] = _total(Bv[i - 1] @ dv[j - i] - A[i - 1] @ dy[j - i] for i in range(1, n + 1))
         yf[j] = yf[j - 1] + dy[j]
     out = np.empty((N, ny, size))
     for j in range(1, N + 1):
@@ -174,7 +174,7 @@ def preview_map(pred: Any) -> np.ndarray:
     ys = {j: zero_y for j in range(1 - n, 1)}
     out = np.empty((N, ny, cols))
     for j in range(1, N + 1):
-        ys[j] = sum(Bv[i - 1] @ vs[j - i] - A[i - 1] @ ys[j - i] for i in range(1, n + 1))
+        ys[j] = _total(Bv[i - 1] @ vs[j - i] - A[i - 1] @ ys[j - i] for i in range(1, n + 1))
         out[j - 1] = ys[j]
     return out.reshape(N * ny, cols)
 
@@ -302,3 +302,8 @@ def preview_signal(value: Any, nd: int, name: str = "v_preview") -> np.ndarray:
     if not all_bounded(arr):
         raise MeasurementError(f"{name}: {FINITE_MESSAGE}, found {reprlib.repr(arr)}")
     return arr
+
+
+def _total(terms: Any) -> np.ndarray:
+    """``sum(terms)`` of arrays, typed as one (0 when there are none, as ``sum``'s)."""
+    return cast(np.ndarray, sum(terms))
