@@ -63,16 +63,17 @@ def _two_by_two():
     return model, plant
 
 
-#: OSQP's ADMM is slow on the slack rows of active output limits: at its default 10000
-#: iterations 50 of 300 steps of this loop stop (|e| 8.5e-8 after 300 steps: a strict
-#: xfail below); with 40000, 5 do and it settles.  The README says so.
+#: OSQP's ADMM is slow on the slack rows of active output limits.  At its default 10000
+#: iterations this loop once had 50 of 300 steps fall back (|e| 8.5e-8 after 300 steps, a
+#: strict xfail), and 8 on an AMD EPYC, where it settled; each was OSQP's point (or last
+#: iterate) off its active rows by more than the check's 1e-6, which the check's wider
+#: guesses (refine._LOOSER) now verify: 1 step falls back (a last iterate 2.2 off), at
+#: 10000 as at 40000.  The README says so.
 OSQP_FOR_OUTPUT_LIMITS = {"max_iter": 40000}
 
 
-@pytest.mark.parametrize("solver, options", [(b, {}) for b in NATIVE if b != "osqp"] + ([
-    pytest.param("osqp", {}, marks=pytest.mark.xfail(
-        strict=True, reason="osqp at 10000 iterations: 50 of 300 steps fall back")),
-    ("osqp", OSQP_FOR_OUTPUT_LIMITS)] if "osqp" in NATIVE else []))
+@pytest.mark.parametrize("solver, options", [(b, {}) for b in NATIVE] + (
+    [("osqp", OSQP_FOR_OUTPUT_LIMITS)] if "osqp" in NATIVE else []))
 def test_a_two_by_two_plant_with_dead_times_settles_under_output_limits(solver, options):
     model, plant = _two_by_two()
     lim = Limits(du_min=-0.5, du_max=0.5, u_min=-3, u_max=3, y_max=[1.05, 0.55])

@@ -14,11 +14,14 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
    multiplier must have the sign of its side (dual feasibility: ``lambda >= 0`` at an
    upper bound, ``<= 0`` at a lower one, free at an equality row); the stationarity
    residual ``||H z + g + C_A^T lambda||_inf`` is computed with the QP's own ``H`` and must
-   be within ``tol`` of the gradient's scale; complementarity holds by construction
-   (inactive rows have ``lambda = 0``, active rows are met exactly);
+   be within ``tol`` of the gradient's scale; complementarity: inactive rows have
+   ``lambda = 0``, and every row of ``A`` must be on its bound at ``z`` within ``tol``
+   (independent rows are, by the solve; a row that is not leaves ``A``);
 4. a degenerate active set (dependent rows, as when a rate limit and an amplitude
-   limit meet at the same move) has many multipliers: the non-negative least squares
-   (NNLS) on the active columns looks for one of the right signs before any row leaves;
+   limit meet at the same move) is solved on independent rows (QR with column
+   pivoting; the others get no multiplier and must hold as in 3) and has many
+   multipliers: the non-negative least squares (NNLS) on the active columns looks for
+   one of the right signs before any row leaves;
 5. when 3-4 fail, the active set is corrected (violated rows enter; when none is, the
    row with the most wrong-signed multiplier leaves) and 2-4 are repeated, at most
    ``max_changes`` times;
@@ -52,6 +55,11 @@ from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, Verdict, _Map
 
 __all__ = ["ActiveSetCheck", "Verdict"]
+
+#: Factors of ``active_tol`` of the wider active-set guesses tried when the first fails
+#: (a solver's point off its active rows by more than ``active_tol``; each guess is
+#: verified as the first).
+_LOOSER = (1e2, 1e4)
 
 #: Largest ``C`` (entries, box rows included) whose products read it stacked as ``[C; -C]``.
 _STACK_MAX = 4096
@@ -161,6 +169,7 @@ class ActiveSetCheck:
         gscale = max(1.0, float(_MAX(np.abs(g), initial=0.0)))
         # side: +1 upper bound active, -1 lower, 2 equality (free sign), 0 inactive
         side = np.where(equal, 2, np.where(act[0], 1, np.where(act[1], -1, 0)))
+        guess = side.copy()
         found, last, side = self._search(side, t, x, g, lo, hi, slo, shi, gscale)
         if found is not None:
             return found
@@ -178,6 +187,15 @@ class ActiveSetCheck:
                 found, _, _ = self._search(side_d, t, x, g, lo, hi, slo, shi, gscale)
                 if found is not None:
                     return found
+        for looser in _LOOSER:  # a point farther off its rows than active_tol: wider guesses
+            wide = (gap < thr * looser).reshape(2, nr)
+            side_w = np.where(equal, 2, np.where(wide[0], 1, np.where(wide[1], -1, 0)))
+            if (side_w == guess).all():
+                continue
+            guess = side_w
+            found, _, _ = self._search(side_w.copy(), t, x, g, lo, hi, slo, shi, gscale)
+            if found is not None:
+                return found
         direct = self._verify_point(x, g, lo, hi, slo, shi, gscale)
         if direct is not None:  # the solver's own point, proved optimal as it is
             return direct
@@ -242,6 +260,14 @@ class ActiveSetCheck:
             v_lo = (lo - rz) / slo
             primal = max(float(_MAX(v_hi, initial=0.0)), float(_MAX(v_lo, initial=0.0)), 0.0)
             sA = side[A]
+            # complementarity: each row of the set on its bound at z (a dependent row is
+            # only where implied); a row z leaves is not active: it leaves the set
+            off = np.abs(rz[A] - np.where(sA == -1, lo[A], hi[A])) / np.where(
+                sA == -1, slo[A], shi[A])
+            if A.size and not float(_MAX(off)) <= self.tol:
+                last = (max(primal, float(_MAX(off))), np.inf, np.inf)
+                side[A[~(off <= self.tol)]] = 0
+                continue
             wrong = np.where(sA == 1, -lam, np.where(sA == -1, lam, 0.0)) / gscale
             dual = max(float(_MAX(wrong, initial=0.0)), 0.0)
             if primal <= self.tol and dual > self.tol:
@@ -268,6 +294,8 @@ class ActiveSetCheck:
             enter_hi = (v_hi > self.tol) & (side != 2)
             enter_lo = (v_lo > self.tol) & (side != 2)
             if enter_hi.any() or enter_lo.any():
+                if (side[enter_hi] == 1).all() and (side[enter_lo] == -1).all():
+                    break  # only active rows missed (the solve lost digits): no new guess
                 side[enter_hi] = 1
                 side[enter_lo] = -1
             else:
@@ -345,7 +373,7 @@ class ActiveSetCheck:
                 lam, info = dpotrs(c, rhs, lower=1)
             if info != 0 or not np.isfinite(lam).all() or _MAX(np.abs(S @ lam - rhs)) > (
                     1e-8 * max(1.0, float(_MAX(np.abs(rhs))))):
-                lam = np.linalg.lstsq(S, rhs, rcond=None)[0]  # dependent rows (degenerate)
+                lam = _on_independent_rows(Y, S, rhs)  # dependent rows (degenerate)
             rhs_z = t + Y @ lam
         else:
             lam = np.zeros(0)
@@ -354,3 +382,22 @@ class ActiveSetCheck:
         if info != 0 or not np.isfinite(z).all():
             return None, lam
         return -z, lam
+
+
+def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``S lam = rhs`` (``S = Y^T Y``) on the independent columns of ``Y`` only (pivoted QR,
+    ``|R_ii| > 1e-10 |R_00|``), zero multipliers for the rest: at a degenerate vertex those
+    rows are implied and hold exactly (the search checks it), where a least-squares
+    multiplier of the whole set missed them by its rounding."""
+    _, R, piv = scipy.linalg.qr(Y, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    rank = int(np.count_nonzero(diag > 1e-10 * diag[0])) if diag.size and diag[0] > 0 else 0
+    keep = np.sort(piv[:rank])
+    lam = np.zeros(rhs.size)
+    if rank:
+        Sk = S[np.ix_(keep, keep)]
+        c, info = dpotrf(Sk, lower=1, clean=0)
+        if info == 0:
+            lam_k, info = dpotrs(c, rhs[keep], lower=1)
+        lam[keep] = lam_k if info == 0 else np.linalg.lstsq(Sk, rhs[keep], rcond=None)[0]
+    return lam

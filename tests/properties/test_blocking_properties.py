@@ -148,10 +148,12 @@ _FLAT_PLANT_B = [[[0.14420741783512198, -0.07567297734092766, -0.116753192166522
 
 @needs_qp
 @pytest.mark.skipif("osqp" not in QP_SOLVERS, reason="the case is OSQP's")
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "a flat direction of a blocked horizon: OSQP's plan passes the KKT check (1e-9) with a "
-    "tracking objective 1.6e-10 above DAQP's (tolerance 1e-10); found by the dev profile"))
 def test_backends_agree_on_a_flat_blocked_horizon():
+    """Found by the dev profile: a flat direction of a blocked horizon; OSQP's plan passed
+    the KKT check with a tracking objective 1.6e-10 above DAQP's (the agreement allows
+    1e-10), and its last iterate at step 1 fell back.  A strict xfail until the check
+    solved dependent active sets on independent rows, required each row of the set to
+    hold and tried wider guesses (ofmpc.refine)."""
     import numpy as np
 
     from ofmpc import ARXModel, Limits

@@ -159,7 +159,11 @@ def test_unconstrained_equivalence_with_measured_disturbances(s):
 @examples(4)
 @given(sts.scenarios(limits=("du", "u"), steps=40, **MEASURED))
 def test_backends_agree_with_measured_disturbances(s):
-    # hard limits only: with soft output limits see the strict xfail at the end of the file
+    # hard limits only.  With soft output limits the dev profile still finds degenerate
+    # vertices where a backend disagrees (beside the cases near the end of the file, now
+    # fixed): qpsolvers:clarabel's point rejected where DAQP solves, and clarabel's point
+    # accepted as it is 4e-8 from the optimum (its tracking objective 4.1e-9 off, the
+    # agreement allows 1e-10)
     inv.assert_backends_agree(s.mpc(), QP_SOLVERS, s.plant, 40, allow_fallback=FALLS_BACK,
                               **s.signals)
 
@@ -198,45 +202,149 @@ def test_steady_state_allowed_counts_the_measured_disturbance():
 # -- found by the properties ---------------------------------------------------------------------
 # Shrunk cases of test_backends_agree over soft output limits (ALL_LIMITS): a v step drives a
 # soft limit out of the moves' reach (du at its bound, a positive slack) while the next
-# prediction lands exactly on its limit (zero slack: a degenerate active set).  The
-# active-set refinement (ofmpc.refine) then finds no verified optimum: QP backends fall
-# back where DAQP solves, or a solver's point is accepted as it is and the tracking
-# objectives differ by more than the tolerance.  Not specific to v (the same data through
-# an output disturbance would do) but made likely by a known, stepping v; the property
-# above runs without soft output limits until this is fixed.
+# predictions land exactly on their limits (zero slacks: a degenerate vertex, seven active
+# rows for five variables).  The active-set refinement (ofmpc.refine) solved that set by a
+# least-squares multiplier, which missed its own rows by 1.1e-9 (its multipliers ~5e3), and
+# then re-entered the rows already active until it gave up: every QP backend but DAQP (whose
+# point is exact) fell back, on almost any point within 1e-9 of the optimum.  Dependent
+# active rows are now dropped before the solve (refine._on_independent_rows).
 _SISO = dict(A=[[[0.0]]], B=[[[1.0]]], Bv=[[[-1.0]]], dt=0.1)
 _MIMO = dict(A=np.zeros((1, 2, 2)), B=[[[1.0, 0.0], [0.0, 1.0]]], Bv=[[[-1.0], [-0.5]]], dt=0.1)
 
 
-@needs_qp
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="degenerate soft-limit active set after a v step: SISO, qpsolvers:clarabel's point "
-    "accepted as it is, tracking objectives 5.3e-10 apart > 1.1e-10; MIMO, clarabel (and "
-    "osqp, qpsolvers:clarabel) fall back: 'no verified optimum after 4 active-set "
-    "corrections' where DAQP solves",
-)
-@pytest.mark.parametrize("case", ["siso-qpsolvers:clarabel", "mimo-clarabel"])
-def test_backends_agree_on_a_degenerate_soft_limit_after_a_v_step(case):
-    from ofmpc import ARXModel, Limits, available_backends
+def _degenerate(shape, solver="daqp"):
+    from ofmpc import ARXModel, Limits
 
-    shape, backend = case.split("-", 1)
-    if backend not in available_backends(include_qpsolvers=True):
-        pytest.skip(f"{backend} not available")
     if shape == "siso":
         model = ARXModel(**_SISO)
         lim = Limits(du_min=-1.0, du_max=0.25, u_min=-1.0, u_max=2.0, y_min=-0.5, y_max=0.5)
-        mpc = MPC(model, N=3, Nu=2, No=1, Qy=1.5, Qu=0.125, limits=lim)
-    else:
-        model = ARXModel(**_MIMO)
-        lim = Limits(du_min=[-1.0, -1.0], du_max=[0.25, 0.25], u_min=[-1.0, -1.0],
-                     u_max=[2.0, 1.5], y_min=[-0.25, -0.25], y_max=[0.5, 0.5])
-        mpc = MPC(model, N=4, Nu=2, No=2, Qy=1.0, Qu=0.05078125, limits=lim)
+        return model, MPC(model, N=3, Nu=2, No=1, Qy=1.5, Qu=0.125, limits=lim, solver=solver)
+    model = ARXModel(**_MIMO)
+    lim = Limits(du_min=[-1.0, -1.0], du_max=[0.25, 0.25], u_min=[-1.0, -1.0],
+                 u_max=[2.0, 1.5], y_min=[-0.25, -0.25], y_max=[0.5, 0.5])
+    return model, MPC(model, N=4, Nu=2, No=2, Qy=1.0, Qu=0.05078125, limits=lim, solver=solver)
+
+
+@needs_qp
+@pytest.mark.parametrize("backend", ["clarabel", "osqp", "proxsuite", "qpsolvers:clarabel",
+                                     "qpsolvers:osqp"])
+@pytest.mark.parametrize("shape", ["siso", "mimo"])
+def test_backends_agree_on_a_degenerate_soft_limit_after_a_v_step(shape, backend):
+    """Every backend's plan verified and equal to DAQP's through the degenerate steps (the
+    former strict xfail: SISO qpsolvers:clarabel's point accepted as it was, 5.3e-10 off in
+    its tracking objective; MIMO clarabel, osqp and qpsolvers:clarabel falling back)."""
+    from ofmpc import available_backends
+
+    if backend not in available_backends(include_qpsolvers=True):
+        pytest.skip(f"{backend} not available")
+    model, mpc = _degenerate(shape)
     v = np.zeros((40, 1))
     v[1:] = 1.0
     inv.assert_backends_agree(mpc, ["daqp", backend], model, 40, reference=0.0,
                               measured_disturbance=v)
+
+
+@needs_qp
+@examples(30)
+@given(st.sampled_from(["siso", "mimo", "over"]), st.floats(-10.0, -4.0),
+       st.lists(st.floats(-1.0, 1.0), min_size=8, max_size=8))
+def test_the_check_verifies_points_near_a_degenerate_vertex(shape, exponent, direction):
+    """At the degenerate step (the v step's), any point within 1e-4 of DAQP's optimum (as
+    a solver's is) refines to that optimum and is verified.  Before: 75 of 100 random
+    points at 1e-9 rejected, all at 1e-8; with dependent rows dropped, all within 1e-7
+    verified, most beyond 1e-6 (the active tolerance) not, until the wider guesses."""
+    mpc, z = _at_the_v_step(shape)
+    verdict = _checked(mpc, z + 10.0 ** exponent * np.resize(np.array(direction), z.size))
+    assert verdict.ok, verdict.reason
+    assert np.abs(verdict.z - z).max() <= 1e-9 * max(1.0, float(np.abs(z).max()))
+
+
+#: qpsolvers:clarabel's point at the v step of :func:`_overactuated_soft` (this machine's).
+_CLARABEL_POINT = np.array([0.12500000034112985, 0.125000000331826, -0.2523919534218409,
+                            0.47493661724567804, 0.47493661724567804, 0.4748116799358565,
+                            0.4748116799358565])
+
+
+def _overactuated_soft(solver="daqp"):
+    """Found by the dev profile once soft output limits joined the backend property: 2 x 3,
+    Nu = 1, a v step.  With dependent rows dropped from the set's solve but not required
+    to hold, the check accepted qpsolvers:clarabel's plan with the moves at the opposite
+    limits (objective 13249 against the optimum's 9498)."""
+    from ofmpc import ARXModel, Limits
+
+    b = [[[0.49999950099924895, -0.0004999980059895089, -0.0004990014989967664],
+          [0.0004995000009982507, 0.4999995014970044, -0.0004990014989967665]]]
+    model = ARXModel(A=np.zeros((1, 2, 2)), B=b, Bv=[[[-0.3, -0.3], [-0.3, -0.3]]])
+    lim = Limits(du_min=-1.0, du_max=0.125, u_min=[-0.25, -0.25, -0.2523952071951845],
+                 u_max=[1.2636976024005935, 1.261298808378436, 0.0625], y_min=-0.0625,
+                 y_max=0.5)
+    return model, MPC(model, N=2, Nu=1, No=0, Qy=0.5, Qu=1.0, limits=lim, solver=solver)
+
+
+def _at_the_v_step(shape):
+    """A DAQP controller of the case ``shape`` after its v step, and its verified plan."""
+    if "daqp" not in NATIVE_QP:
+        pytest.skip("needs daqp")
+    _, mpc = _overactuated_soft() if shape == "over" else _degenerate(shape)
+    ny, nd = mpc.ny, 2 if shape == "over" else 1
+    mpc.step(np.zeros(ny), np.zeros(ny), v=np.zeros(nd))
+    mpc.step(np.zeros(ny), np.zeros(ny), v=np.ones(nd))
+    assert mpc.last.path == "qp"
+    return mpc, np.asarray(mpc.last.z)
+
+
+def _checked(mpc, x):
+    """The check's verdict on the point ``x`` of the last step's QP, the general way (a
+    kept map would judge its own candidate)."""
+    rung = mpc._rungs[0]
+    ws, check = rung.workspace, rung.check
+    check.use_maps = False
+    try:
+        return check.refine(x, ws.g, ws.l, ws.u)
+    finally:
+        check.use_maps = True
+
+
+@needs_qp
+@examples(40)
+@given(st.sampled_from(["siso", "mimo", "over"]), st.floats(-10.0, 0.0),
+       st.lists(st.floats(-1.0, 1.0), min_size=8, max_size=8),
+       st.sampled_from(["optimum", "solver", "box"]))
+def test_an_accepted_plan_is_the_optimum_from_any_point(shape, exponent, direction, base):
+    """Whatever point the check is given (near the optimum, near a solver's point that
+    misleads the first guess, or anywhere in a box around the optimum, as a wrong
+    solver's), a plan it accepts is DAQP's optimum: the same plan and the same objective.
+    A rejection is allowed (the fallback is honest); a wrong acceptance is the failure
+    this guards against."""
+    mpc, z = _at_the_v_step(shape)
+    ws, H = mpc._rungs[0].workspace, mpc._rungs[0].data.H
+    dirn = np.resize(np.array(direction), z.size)
+    if base == "box":
+        x = dirn * max(1.0, float(np.abs(z).max()))
+    else:
+        x = (_CLARABEL_POINT if base == "solver" and shape == "over" else z) + (
+            10.0 ** exponent * dirn)
+    verdict = _checked(mpc, x)
+    if verdict.ok:
+        def J(p):
+            return 0.5 * p @ H @ p + ws.g @ p
+
+        scale = max(1.0, float(np.abs(z).max()))
+        assert np.abs(verdict.z - z).max() <= 1e-7 * scale, (verdict.z, z)
+        assert J(verdict.z) <= J(z) + 1e-9 * max(1.0, abs(J(z)))
+
+
+@needs_qp
+def test_a_point_off_its_active_rows_by_more_than_the_tolerance_is_verified():
+    """qpsolvers:clarabel's point at the v step of _overactuated_soft (3.3e-6 from u_min of
+    the third input, beyond the 1e-6 active tolerance): the first guess misses that row and
+    its corrections add two parallel lower bounds of one input; the check then accepted a
+    wrong plan (the moves at their other limits) before complementarity was required, and
+    rejected the point after.  A wider guess (100 x the tolerance) verifies it."""
+    mpc, z = _at_the_v_step("over")
+    verdict = _checked(mpc, _CLARABEL_POINT)
+    assert verdict.ok, verdict.reason
+    assert np.abs(verdict.z - z).max() <= 1e-9
 
 
 # Found by the dev profile (and there on the tree before this session's step changes too):

@@ -191,10 +191,15 @@ _DEGENERATE = {
 
 
 @needs_qp
-@pytest.mark.parametrize("backend", sorted(_DEGENERATE))
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "degenerate soft-limit active sets: osqp's objective 4.9e-10 above DAQP's (tol 1e-10); "
-    "qpsolvers:clarabel falls back (no verified optimum after 4 corrections)"))
+@pytest.mark.parametrize("backend", [
+    # fixed: the check solves a dependent active set on its independent rows and tries
+    # wider guesses (ofmpc.refine); osqp's plan had been accepted 4.9e-10 above DAQP's
+    # objective (the agreement allows 1e-10)
+    "osqp",
+    pytest.param("qpsolvers:clarabel", marks=pytest.mark.xfail(
+        strict=True, raises=AssertionError, reason=(
+            "degenerate soft-limit active sets: qpsolvers:clarabel falls back (no verified "
+            "optimum after 4 corrections)")))])
 def test_backends_agree_on_degenerate_soft_limits(backend):
     from ofmpc import ARXModel, Limits
     from ofmpc.testing._cases import Scenario, Tuning
