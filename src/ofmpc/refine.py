@@ -262,10 +262,10 @@ class ActiveSetCheck:
             sA = side[A]
             # complementarity: each row of the set on its bound at z (a dependent row is
             # only where implied); a row z leaves is not active: it leaves the set
-            off = np.abs(rz[A] - np.where(sA == -1, lo[A], hi[A])) / np.where(
-                sA == -1, slo[A], shi[A])
-            if A.size and not float(_MAX(off)) <= self.tol:
-                last = (max(primal, float(_MAX(off))), np.inf, np.inf)
+            off = np.abs(np.where(sA == -1, v_lo.take(A), v_hi.take(A)))  # (scaled)
+            worst = float(_MAX(off, initial=0.0))
+            if not worst <= self.tol:
+                last = (max(primal, worst), np.inf, np.inf)
                 side[A[~(off <= self.tol)]] = 0
                 continue
             wrong = np.where(sA == 1, -lam, np.where(sA == -1, lam, 0.0)) / gscale
