@@ -275,6 +275,43 @@ def test_the_scalar_routes_anchor_is_a_proof_and_no_more(side):
     assert len(calls) == (0 if side < 1 else 1)  # inside the anchor: no product at all
 
 
+@pytest.mark.parametrize("side", [1 - 1e-6, 1 + 1e-6])
+def test_the_scalar_routes_column_bound_is_a_proof_and_no_more(side):
+    """The anchor's second bound: every scaled row moves by at most ``c . |d - d_a|``
+    (``c_j`` the largest ``|F_s,ij|`` of column ``j``), far less than ``max|d - d_a|`` when
+    the data move along columns the rows barely read (the past inputs here).  Along such
+    a column, beyond the first bound: at ``(1 - 1e-6) s_a / c_j`` accepted without the
+    product; at ``(1 + 1e-6)`` times the tightest row's own distance the row is missed and
+    the step is a QP, on the general route too."""
+    mpc = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
+    for _ in range(3):
+        mpc.step(0.0, 0.0)
+    d_a, s_a = mpc._anchor
+    S, o1, cw = mpc._lean[2], mpc._lean[1], np.array(mpc._lean[7])
+    Fs, cs = -S[:, :-1], S[:, -1]
+    j = o1 + 1  # u_{k-2}: read by every row, by little
+    assert 0 < cw[j] < 0.5
+    i = int(np.argmax(np.abs(Fs[:, j])))
+    slack_i = float(cs[i] - Fs[i] @ d_a)
+    reach = (1 - 1e-6) * s_a / cw[j] if side < 1 else (1 + 1e-6) * slack_i / abs(Fs[i, j])
+    assert reach > s_a  # beyond the first bound's radius either way
+    target = np.array(d_a)
+    target[j] += reach * np.sign(Fs[i, j])
+    hist = np.concatenate([target[2:o1], [target[o1 - 1]], target[o1:]])
+    twin = MPC(PAPER, N=10, limits=ROUTE_LIMITS)
+    for c in (mpc, twin):
+        c.restore({**mpc.state(), "history": hist})
+    calls = []
+    exact = type(mpc)._meets_rows
+    mpc._meets_rows = lambda *a: calls.append(1) or exact(mpc, *a)
+    mpc.step(float(target[1]), float(target[0]))
+    twin.step([float(target[1])], [float(target[0])])
+    assert mpc.last.history.tolist() == target[1:].tolist()
+    expected = "fast" if side < 1 else "qp"
+    assert mpc.last.path == twin.last.path == expected
+    assert len(calls) == (0 if side < 1 else 1)
+
+
 def test_new_limits_drop_the_anchor():
     """The anchor proves the rows it was evaluated on: new limits (new rows) drop it."""
     mpc = MPC(PAPER, N=10, limits=ROUTE_LIMITS)

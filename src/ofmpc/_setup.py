@@ -174,18 +174,20 @@ def _lean(predictor: Any, P: ProblemData, K: np.ndarray, options: dict[str, Any]
           rows: tuple[np.ndarray, np.ndarray] | None) -> tuple[Any, ...]:
     """The scalar route's set-up (:meth:`Stepping._step1`).
 
-    ``(k_1, o1, S, lim1, anchored, data_range, limit_tol)``: ``k_1`` is the first row of
-    the plan map as Python floats (``du_k = k_1 . d``), ``o1`` the slot of ``u_{k-1}`` in
-    ``d``; with limits, ``S = [-F_s, c_s]`` holds the fast-path rows scaled to unit norm
+    ``(k_1, o1, S, lim1, anchored, data_range, limit_tol, c)``: ``k_1`` is the first row
+    of the plan map as Python floats (``du_k = k_1 . d``), ``o1`` the slot of ``u_{k-1}``
+    in ``d``; with limits, ``S = [-F_s, c_s]`` holds the fast-path rows scaled to unit norm
     (:meth:`FastPath.scaled_rows`; else None), so that ``S [d; 1] = c_s - F_s d`` are
-    their slacks in one product; ``anchored``: ``d`` is short enough for the distance test.
+    their slacks in one product, and ``c_j = max_i |F_s,ij|`` (floats) weighs the anchor's
+    second distance; ``anchored``: ``d`` is short enough for the distance test.
     """
-    S = None
+    S, cw = None, None
     if rows is not None:
         S = np.ascontiguousarray(np.hstack([-rows[0], rows[1][:, None]]))
+        cw = np.abs(rows[0]).max(axis=0).tolist()
     anchored = 1 + predictor.history_size <= ANCHOR_MAX
     return (K[0].tolist(), predictor._o + 1, S, P.lim1, anchored, options["data_range"],
-            options["limit_tol"])
+            options["limit_tol"], cw)
 
 
 def _check_budget(chain: list[Backend], time_limit: float | None) -> None:

@@ -119,15 +119,17 @@ class Stepping(QPSteps):
         first row of the plan map).  With limits, the unconstrained plan meets every
         limit row iff the smallest slack ``min(c_s - F_s d)`` of the rows scaled to unit
         norm (:meth:`FastPath.scaled_rows`) is ``>= 0``; since each slack moves by at most
-        ``max|d' - d|`` between two data vectors, a step whose ``d`` is within the last
-        evaluated slack of that step's ``d`` (the anchor) meets them all without the
+        ``max|d' - d|``, and by at most ``c . |d' - d|`` (``c_j`` the largest ``|F_s,ij|``
+        of column ``j``: far less where the data move along columns the rows barely read),
+        between two data vectors, a step whose ``d`` is within the last evaluated slack of
+        that step's ``d`` (the anchor) by either measure meets them all without the
         product (:meth:`_meets_rows`).  The first move is projected onto the hard limits,
         ``u_k = u_{k-1} + du_k``, and ``u_k`` enters the history.  The plan itself is
         formed only when read (``last``, a fallback, :meth:`hold`).  A plan that misses a
         limit goes to the QP ladder on the array route.  Plausible data cannot fail here:
         the plan is proved finite at set-up (:class:`~ofmpc._setup.Runtime`).
         """
-        k1, o1, S, lim1, anchored, rng, ltol = self._lean  # type: ignore[misc]
+        k1, o1, S, lim1, anchored, rng, ltol, cw = self._lean  # type: ignore[misc]
         if not (abs(y) <= rng and abs(w) <= rng):
             self._plausible(y, w, None)
         hl = self._dl
@@ -142,8 +144,10 @@ class Stepping(QPSteps):
         anchor = self._anchor
         if S is None:
             path = "unconstrained"
-        elif anchor is not None and max(map(abs, map(sub, d, anchor[0]))) <= anchor[1]:
-            path = "fast"  # every slack >= s_a - max|d - d_a| >= 0 (_meets_rows)
+        elif anchor is not None and (
+                max(dev := [*map(abs, map(sub, d, anchor[0]))]) <= anchor[1]
+                or sum(map(mul, cw, dev)) <= anchor[1]):
+            path = "fast"  # every slack >= s_a - min(max|d - d_a|, c . |d - d_a|) >= 0
         elif self._meets_rows(d, S, anchored):
             path = "fast"
         else:  # a limit missed: the QP ladder, on arrays
@@ -169,7 +173,8 @@ class Stepping(QPSteps):
 
         :meth:`_step1` tests the anchor ``(d_a, s_a)`` first: the last data evaluated and
         their smallest slack, kept while ``s_a >= 0``; every slack at ``d`` is at least
-        ``s_a - max|d - d_a|``.  This evaluation sets the anchor (when ``anchored``).
+        ``s_a - min(max|d - d_a|, c . |d - d_a|)``.  This evaluation sets the anchor (when
+        ``anchored``).
         """
         r = S.dot([*d, 1.0])  # c_s - F_s d (the constant folded in: no subtraction)
         slack = float(r[r.argmin()])  # argmin: a third of min's cost here; NaN propagates

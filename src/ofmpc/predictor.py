@@ -245,8 +245,10 @@ class Predictor:
         h[o : o + nu] = u
 
     def shift_in(self, h: np.ndarray, u: np.ndarray, out: np.ndarray, y: np.ndarray) -> None:
-        """:meth:`measure` (primed) of ``h`` after :meth:`push_input` of ``u``, into ``out``
-        (``h`` unchanged; four copies without a filter or measured disturbances)."""
+        """:meth:`measure` (primed) of ``h`` after :meth:`push_input` of ``u``, into ``out``.
+
+        ``h`` is not modified; without a filter or measured disturbances, four copies.
+        """
         ny, o, nu, raw = self.ny, self._o, self.nu, self.raw_size
         if self._p or raw != h.size:
             pushed = h.copy()

@@ -385,10 +385,12 @@ class ActiveSetCheck:
 
 
 def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """``S lam = rhs`` (``S = Y^T Y``) on the independent columns of ``Y`` only (pivoted QR,
-    ``|R_ii| > 1e-10 |R_00|``), zero multipliers for the rest: at a degenerate vertex those
-    rows are implied and hold exactly (the search checks it), where a least-squares
-    multiplier of the whole set missed them by its rounding."""
+    """``S lam = rhs`` (``S = Y^T Y``) on the independent columns of ``Y`` only.
+
+    Independent by a pivoted QR (``|R_ii| > 1e-10 |R_00|``); the rest get zero
+    multipliers: at a degenerate vertex those rows are implied and hold exactly (the search
+    checks it), where a least-squares multiplier of the whole set missed them by rounding.
+    """
     _, R, piv = scipy.linalg.qr(Y, mode="economic", pivoting=True)
     diag = np.abs(np.diag(R))
     rank = int(np.count_nonzero(diag > 1e-10 * diag[0])) if diag.size and diag[0] > 0 else 0
