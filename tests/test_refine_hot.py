@@ -176,6 +176,7 @@ def test_the_map_s_verdict_is_the_general_way_s_on_drawn_qps(seed, nz, m, split)
         return  # an infeasible draw: nothing to verify
     L = np.linalg.cholesky(H)
     hot, general = (ActiveSetCheck(H, C, lb, ub, L) for _ in range(2))
+    hot.use_certificates = general.use_certificates = False  # (test_certificate.py)
     general.use_maps = False
     if split:
         hot._Rs = None
@@ -210,8 +211,9 @@ def test_a_mimo_closed_loop_with_maps_moves_as_without():
     runs = []
     for maps in (True, False):
         mpc = sc.controller("daqp")
-        for rung in mpc._rungs:
+        for rung in mpc._rungs:  # (no certificate: DAQP's steps would never reach a map)
             rung.check.use_maps = maps
+            rung.check.use_certificates = False
         tr = simulate(mpc, sc.plant, steps, reference=w, input_disturbance=d_in,
                       output_disturbance=d_out)
         runs.append((np.asarray(tr.u), [str(p) for p in tr.path], mpc._rungs[0].check))

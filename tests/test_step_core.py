@@ -35,7 +35,9 @@ def _run(mpc, steps=300):
 @needs_daqp
 @pytest.mark.parametrize("fast_path", [True, False])
 def test_kept_maps_give_the_general_way_s_plans(monkeypatch, fast_path):
-    """The map of an active set is exact to rounding: the plans agree to 1e-10."""
+    """The map of an active set is exact to rounding: the plans agree to 1e-10.  (Without
+    the certificate, which would decide DAQP's steps before any map.)"""
+    monkeypatch.setattr(ActiveSetCheck, "use_certificates", False)
     with_maps = _run(MPC(PAPER, N=10, limits=LIMITS, solver="daqp", fast_path=fast_path))
     monkeypatch.setattr(ActiveSetCheck, "use_maps", False)
     general = _run(MPC(PAPER, N=10, limits=LIMITS, solver="daqp", fast_path=fast_path))

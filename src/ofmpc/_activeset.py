@@ -69,17 +69,24 @@ class Verdict:
         object.__setattr__(self, "_src", None)
 
     @classmethod
-    def _of_map(cls, made: _Map, z: np.ndarray, src: tuple[Any, ...]) -> Verdict:
-        """An accepted plan of the map ``made``; its residuals computed when first read."""
+    def _lazy(cls, z: np.ndarray, active: int | None, rows: np.ndarray | None,
+              src: tuple[Any, ...]) -> Verdict:
+        """An accepted plan whose residuals are computed when first read.
+
+        ``src = (fn, *args)``: ``fn(fields, *args)`` gives the fields with them filled in
+        (:meth:`_Map.residuals`, :func:`certificate_residuals`); ``rows`` None: computed
+        then too.
+        """
         self = object.__new__(cls)
-        object.__setattr__(self, "_f", (z, True, "", None, None, None, 0, made.A.size,
-                                        None, made.rows, None))
-        object.__setattr__(self, "_src", (made, *src))
+        object.__setattr__(self, "_f", (z, True, "", None, None, None, 0, active, None,
+                                        rows, None))
+        object.__setattr__(self, "_src", src)
         return self
 
     def _get(self, i: int) -> Any:
-        if self._src is not None:
-            object.__setattr__(self, "_f", self._src[0].residuals(self._f, *self._src[1:]))
+        src = self._src
+        if src is not None:
+            object.__setattr__(self, "_f", src[0](self._f, *src[1:]))
             object.__setattr__(self, "_src", None)
         return self._f[i]
 
@@ -90,9 +97,9 @@ class Verdict:
     dual = property(lambda self: self._get(4), doc="Largest relative wrong-sign multiplier.")
     stationarity = property(lambda self: self._get(5), doc="Relative stationarity residual.")
     changes = property(lambda self: self._f[6], doc="Active-set corrections needed.")
-    active = property(lambda self: self._f[7], doc="Number of active rows.")
+    active = property(lambda self: self._get(7), doc="Number of active rows.")
     moved = property(lambda self: self._get(8), doc="How far the solver's point was.")
-    rows = property(lambda self: self._f[9], doc="The active rows of the accepted plan.")
+    rows = property(lambda self: self._get(9), doc="The active rows of the accepted plan.")
     multipliers = property(lambda self: self._get(10), doc="Their multipliers.")
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -121,6 +128,16 @@ def _same(a: Any, b: Any) -> bool:
 
 _MAX = np.maximum.reduce
 _SUM = np.add.reduce
+
+#: Rounding level, as a fraction of the check's ``tol`` (1e-12 at the default
+#: ``kkt_tol``): the certificate's tolerance (:mod:`ofmpc._certificate`: the solver's
+#: point is taken as it is only at that level, since the general way's plan is the
+#: exact optimum of its active set while that one is the solver's), and the wrong-signed
+#: multipliers a plan may have and be accepted at once (within ``tol`` only when no set
+#: without those rows verifies: :meth:`ActiveSetCheck._search`).  (At the check's ``tol`` itself,
+#: OSQP's point through qpsolvers, 1.3e-3 off in a flat direction, passed the
+#: stationarity test scaled by ``|g| = 5e3``, the soft limits' weights.)
+ROUNDING = 1e-3
 
 #: Memory kept for the maps of the active sets met (bytes); beyond it they are rebuilt.
 _MAP_BUDGET = 16 * 2**20
@@ -233,7 +250,8 @@ class _Map:
             return None
         lw = out[nz:]
         s = lw if self.signed is None else lw.take(self.signed)
-        if s.size and not -s[s.argmin()] <= tol and not self._dual(E, s) <= tol:
+        strict = tol * ROUNDING  # a wrong-signed multiplier beyond rounding: the general way
+        if s.size and not -s[s.argmin()] <= strict and not self._dual(E, s) <= strict:
             return None
         if Rs is None or HRA is None:
             grad = rh[nr:] + E[:nz]
@@ -244,7 +262,8 @@ class _Map:
         if not grad.dot(grad) <= tol * tol and not self._stationarity(check.H, E, z,
                                                                      grad) <= tol:
             return None
-        return Verdict._of_map(self, z.copy(), (check.H, E, out, gap, grad, x))
+        return Verdict._lazy(z.copy(), self.A.size, self.rows,
+                             (self.residuals, check.H, E, out, gap, grad, x))
 
     @staticmethod
     def _primal(E: np.ndarray, gap: np.ndarray) -> float:

@@ -4,19 +4,26 @@ A solver's status is not proof (``shared/SOLVERS.md``): OSQP's first moves were 
 1e-4 off the optimum along flat directions while it reported "solved", SCS through
 qpsolvers 1e-1.  A plan is therefore accepted only after this check:
 
+0. where the solver gave multipliers, its point and multipliers are first checked as a
+   certificate at rounding level (:mod:`ofmpc._certificate`); a point that passes (an
+   active-set solver's, DAQP's) is accepted as it is, any other goes on to 1;
 1. the rows the solver's point meets within ``active_tol`` (relative to
    ``max(1, |bound|)``) form a guess of the active set ``A``;
-2. the equality-constrained problem on ``A`` is solved exactly with the factor the
-   controller already has (``H = L L^T`` with ``L = blkdiag(R1^T, I)``, ``R1`` of the QR
-   of eq. (31)): with ``Y = L^{-1} C_A^T`` (columns of a matrix built at set-up),
+2. the equality-constrained problem on ``A`` is solved exactly (:mod:`ofmpc._eqsolve`,
+   with one step of iterative refinement) with the factor the controller already has
+   (``H = L L^T`` with ``L = blkdiag(R1^T, I)``, ``R1`` of the QR of eq. (31)): with
+   ``Y = L^{-1} C_A^T`` (columns of a matrix built at set-up),
    ``(Y^T Y) lambda = -(d + Y^T L^{-1} g)`` and ``L^T z = -(L^{-1} g + Y lambda)``;
 3. the refined ``z`` must meet every row within ``tol`` (primal feasibility) and each
    multiplier must have the sign of its side (dual feasibility: ``lambda >= 0`` at an
-   upper bound, ``<= 0`` at a lower one, free at an equality row); the stationarity
-   residual ``||H z + g + C_A^T lambda||_inf`` is computed with the QP's own ``H`` and must
-   be within ``tol`` of the gradient's scale; complementarity: inactive rows have
-   ``lambda = 0``, and every row of ``A`` must be on its bound at ``z`` within ``tol``
-   (independent rows are, by the solve; a row that is not leaves ``A``);
+   upper bound, ``<= 0`` at a lower one, free at an equality row; a wrong sign within
+   ``tol`` but beyond rounding, ``ROUNDING tol``, is accepted only when no set without
+   that row verifies: the row leaves as in 5 first); the stationarity residual
+   ``H z + g + C_A^T lambda`` is computed with the QP's own ``H`` and each equation must
+   be within ``tol`` of the size of its own terms (:meth:`ActiveSetCheck._stationarity`);
+   complementarity: inactive rows have ``lambda = 0``, and every row of ``A`` must be on
+   its bound at ``z`` within ``tol`` (independent rows are, by the solve; a row that is
+   not leaves ``A``);
 4. a degenerate active set (dependent rows, as when a rate limit and an amplitude
    limit meet at the same move) is solved on independent rows (QR with column
    pivoting; the others get no multiplier and must hold as in 3) and has many
@@ -50,9 +57,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
+from scipy.linalg.lapack import dtrtrs
 
-from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, Verdict, _Map
+from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, ROUNDING, Verdict, _Map
+from ._certificate import certified, certifier
+from ._eqsolve import on_active_set
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
@@ -87,6 +96,10 @@ class ActiveSetCheck:
     #: the tests compare the two).
     use_maps = True
 
+    #: Accept the solver's point when its own multipliers prove it optimal
+    #: (:mod:`ofmpc._certificate`; False: the maps and the general way only).
+    use_certificates = True
+
     def __init__(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                  L: np.ndarray, tol: float = 1e-9, active_tol: float = 1e-6,
                  max_changes: int = 4) -> None:
@@ -120,6 +133,8 @@ class ActiveSetCheck:
         self._RHR_finite = bool(np.isfinite(self._RHR).all())
         self._RT = np.ascontiguousarray(self.rows.T)
         self._nz_range = np.arange(nz)
+        self._cert = certifier(H, self.rows)
+        self._absH = np.abs(H)
         self._maps: dict[bytes, _Map | None] = {}
         self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
@@ -144,9 +159,16 @@ class ActiveSetCheck:
         gives the same answer as without the map (to rounding).
         """
         E = np.concatenate((g, self._ubox, u, self._nlbox, np.negative(l)))
-        sb = E[self._nz_range.size :].reshape(2, -1)
-        gap = (sb - self._sgn * self.rows.dot(x) if self._Rs is None  # [hi - r; r - lo]
-               else sb - self._Rs.dot(x).reshape(2, -1))
+        sb = E[self._nz_range.size :]
+        if self._Rs is None:  # gap = [hi - r; r - lo]
+            gap = (sb.reshape(2, -1) - self._sgn * self.rows.dot(x)).reshape(-1)
+        else:
+            gap = sb - self._Rs.dot(x)
+        if duals is not None and self.use_certificates:
+            verdict = certified(self, x, g, E, gap, duals)
+            if verdict is not None:
+                return verdict
+        sb, gap = sb.reshape(2, -1), gap.reshape(2, -1)
         thr = np.abs(sb)  # active_tol * max(1, |bound|); at an infinite bound gap = thr = inf
         np.maximum(thr, 1.0, out=thr)
         thr *= self.active_tol
@@ -249,6 +271,11 @@ class ActiveSetCheck:
         the last side)``.
         """
         last: tuple[float, float, float] = (np.inf, np.inf, np.inf)
+        # a plan whose wrong-signed multipliers are within tol but beyond rounding is kept
+        # aside while the row leaves: the set without it, if it verifies, is the better
+        # plan (a multiplier of -4.8e-6 within tol of |g| = 5e3, the soft limits' weight,
+        # left OSQP's plan 3.2e-5 from the optimum in a flat direction)
+        strict, loose = self.tol * ROUNDING, None
         for changes in range(self.max_changes + 1):
             A = np.nonzero(side)[0]
             z, lam = self._solve(t, A, side[A], lo, hi)
@@ -270,25 +297,24 @@ class ActiveSetCheck:
                 continue
             wrong = np.where(sA == 1, -lam, np.where(sA == -1, lam, 0.0)) / gscale
             dual = max(float(_MAX(wrong, initial=0.0)), 0.0)
-            if primal <= self.tol and dual > self.tol:
+            if primal <= self.tol and dual > strict:
                 # a degenerate active set (dependent rows) has many multipliers: look
                 # for one of the right signs at this z before giving a row up
                 lam_nn = self._signed_multipliers(z, g, A, sA)
                 if lam_nn is not None:
                     lam, dual = lam_nn, 0.0
-            Hz = self.H @ z
-            grad = Hz + g + self.rows[A].T @ lam
-            stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
-                gscale, float(_MAX(np.abs(Hz), initial=0.0)))
+            stat = self._stationarity(z, g, A, lam)
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
-                    return None, Verdict(None, False, f"stationarity residual {stat:.3g}",
-                                         *last, changes, A.size), side
+                    return loose, Verdict(None, False, f"stationarity residual {stat:.3g}",
+                                          *last, changes, A.size), side
                 moved = float(_MAX(np.abs(z - x), initial=0.0)) / max(
                     1.0, float(_MAX(np.abs(z), initial=0.0)))
-                return (Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam),
-                        last, side)
+                verdict = Verdict(z, True, "", *last, changes, A.size, moved, A - self.nb, lam)
+                if dual <= strict:
+                    return verdict, last, side
+                loose = verdict if loose is None else loose
             # correct the active set: violated rows enter; when none is, the row with the
             # most wrong-signed multiplier leaves
             enter_hi = (v_hi > self.tol) & (side != 2)
@@ -300,7 +326,7 @@ class ActiveSetCheck:
                 side[enter_lo] = -1
             else:
                 side[A[int(np.argmax(wrong))]] = 0
-        return None, last, side
+        return loose, last, side
 
     def _map(self, act: np.ndarray, eq: np.ndarray, key: bytes) -> _Map | None:
         """The affine map of the active set ``(act, eq)``, kept for later steps.
@@ -338,9 +364,7 @@ class ActiveSetCheck:
         lam = self._signed_multipliers(x, g, A, side[A]) if A.size else np.zeros(0)
         if lam is None:
             return None
-        grad = self.H @ x + g + self.rows[A].T @ lam
-        stat = float(_MAX(np.abs(grad), initial=0.0)) / max(
-            gscale, float(np.abs(self.H @ x).max(initial=0.0)))
+        stat = self._stationarity(x, g, A, lam)
         if stat > self.tol:
             return None
         return Verdict(x.copy(), True, "", primal, 0.0, stat, -1, A.size, 0.0, A - self.nb, lam)
@@ -356,50 +380,26 @@ class ActiveSetCheck:
         lam = mu[: A.size] * np.where(sA == -1, -1.0, 1.0)
         if free.size:
             lam[free] -= mu[A.size :]
-        resid = float(np.abs(M @ mu - target).max(initial=0.0))
-        scale = max(1.0, float(_MAX(np.abs(g), initial=0.0)), float(np.abs(target).max()))
-        return lam if resid <= self.tol * scale else None
+        return lam if self._stationarity(z, g, A, lam) <= self.tol else None
+
+    def _stationarity(self, z: np.ndarray, g: np.ndarray, A: np.ndarray,
+                      lam: np.ndarray) -> float:
+        """``max_i |H z + g + C_A^T lam|_i / max(1, |g_i| + (|H| |z| + |C_A^T| |lam|)_i)``.
+
+        Each equation by the size of its own terms (inf when not finite).  A scale common
+        to all, such as ``max |g|``, is set by the largest terms (the soft limits'
+        weights, 5e3) and passed residuals of 5e-6 in the equations of the moves, whose
+        terms are of order 1e-4: plans 3e-5 off in a flat direction.
+        """
+        RA = self.rows[A]
+        grad = self.H @ z + g + RA.T @ lam
+        if not np.isfinite(grad).all():
+            return float("inf")
+        scale = np.abs(g) + self._absH @ np.abs(z) + np.abs(RA).T @ np.abs(lam)
+        np.maximum(scale, 1.0, out=scale)
+        return float(_MAX(np.abs(grad) / scale, initial=0.0))
 
     def _solve(self, t: np.ndarray, A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
                hi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
-        """The equality-constrained optimum on the rows ``A`` and its multipliers."""
-        if A.size:
-            Y = self.W[:, A]
-            d = np.where(sA == -1, lo[A], hi[A])
-            S = Y.T @ Y
-            rhs = -(d + Y.T @ t)
-            c, info = dpotrf(S, lower=1, clean=0)
-            if info == 0:
-                lam, info = dpotrs(c, rhs, lower=1)
-            if info != 0 or not np.isfinite(lam).all() or _MAX(np.abs(S @ lam - rhs)) > (
-                    1e-8 * max(1.0, float(_MAX(np.abs(rhs))))):
-                lam = _on_independent_rows(Y, S, rhs)  # dependent rows (degenerate)
-            rhs_z = t + Y @ lam
-        else:
-            lam = np.zeros(0)
-            rhs_z = t.copy()
-        z, info = dtrtrs(self.L, rhs_z, lower=1, trans=1)
-        if info != 0 or not np.isfinite(z).all():
-            return None, lam
-        return -z, lam
-
-
-def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """``S lam = rhs`` (``S = Y^T Y``) on the independent columns of ``Y`` only.
-
-    Independent by a pivoted QR (``|R_ii| > 1e-10 |R_00|``); the rest get zero
-    multipliers: at a degenerate vertex those rows are implied and hold exactly (the search
-    checks it), where a least-squares multiplier of the whole set missed them by rounding.
-    """
-    _, R, piv = scipy.linalg.qr(Y, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(R))
-    rank = int(np.count_nonzero(diag > 1e-10 * diag[0])) if diag.size and diag[0] > 0 else 0
-    keep = np.sort(piv[:rank])
-    lam = np.zeros(rhs.size)
-    if rank:
-        Sk = S[np.ix_(keep, keep)]
-        c, info = dpotrf(Sk, lower=1, clean=0)
-        if info == 0:
-            lam_k, info = dpotrs(c, rhs[keep], lower=1)
-        lam[keep] = lam_k if info == 0 else np.linalg.lstsq(Sk, rhs[keep], rcond=None)[0]
-    return lam
+        """The optimum on the rows ``A``: :func:`~ofmpc._eqsolve.on_active_set`."""
+        return on_active_set(self.L, self.W, self.rows, t, A, sA, lo, hi)

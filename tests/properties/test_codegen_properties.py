@@ -194,10 +194,10 @@ def _over(case):
                                   y_min=-1.5, y_max=0.5))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "over-actuated, limits at their bounds: moves 8.9e-7 apart on a degenerate QP (two "
-    "verified plans); found by the dev profile"))
 def test_generated_step_on_degenerate_over_actuated_limits():
+    """Over-actuated, limits at their bounds (found by the dev profile; a strict xfail
+    until the certificate): the general way's plan of this degenerate QP was 8.9e-7 from
+    the C step's; DAQP's point, certified by its own multipliers, is the C step's."""
     test_generated_step_equals_python.hypothesis.inner_test(_over("moves"))
 
 

@@ -207,7 +207,7 @@ def test_steady_state_allowed_counts_the_measured_disturbance():
 # least-squares multiplier, which missed its own rows by 1.1e-9 (its multipliers ~5e3), and
 # then re-entered the rows already active until it gave up: every QP backend but DAQP (whose
 # point is exact) fell back, on almost any point within 1e-9 of the optimum.  Dependent
-# active rows are now dropped before the solve (refine._on_independent_rows).
+# active rows are now dropped before the solve (_eqsolve._on_independent_rows).
 _SISO = dict(A=[[[0.0]]], B=[[[1.0]]], Bv=[[[-1.0]]], dt=0.1)
 _MIMO = dict(A=np.zeros((1, 2, 2)), B=[[[1.0, 0.0], [0.0, 1.0]]], Bv=[[[-1.0], [-0.5]]], dt=0.1)
 

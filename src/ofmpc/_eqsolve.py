@@ -1,0 +1,101 @@
+"""The equality-constrained optimum on an active set, for the optimality check.
+
+:class:`~ofmpc.refine.ActiveSetCheck` (its steps 2 and 4) solves, on a guess ``A`` of the
+active set, ``min 1/2 z^T H z + g^T z`` with the rows of ``A`` on their bounds, by the
+range-space method with the factor ``H = L L^T`` the controller already has; dependent
+rows (a degenerate vertex) are solved on an independent subset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import scipy.linalg
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
+
+from ._activeset import _MAX
+
+__all__ = ["on_active_set"]
+
+
+def on_active_set(L: np.ndarray, W: np.ndarray, rows: np.ndarray, t: np.ndarray,
+                  A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """The equality-constrained optimum on the rows ``A`` and its multipliers.
+
+    ``L``: the factor of ``H = L L^T``; ``W = L^{-1} R^T`` of the check's rows ``R``;
+    ``t = L^{-1} g``; ``sA``: the side of each row of ``A`` (-1 lower, else upper or
+    equal), whose bound ``lo`` / ``hi`` it meets.  None (and the multipliers) when the
+    solve is not finite.
+
+    With one step of iterative refinement: the range-space solve loses digits where
+    large multipliers meet a badly conditioned ``H`` (rows 1e-9 off their bounds at a
+    degenerate vertex with multipliers of 2e4 and ``H``'s smallest eigenvalue 2.6e-3,
+    where DAQP's point is exact); the correction, solved with the same factor from
+    the residuals ``L^{-1}(H z + g + C_A^T lam) = t + L^T z + Y lam`` and
+    ``d - C_A z``, restores them to rounding.
+    """
+    if not A.size:
+        z, info = dtrtrs(L, t, lower=1, trans=1)
+        return (None if info != 0 or not np.isfinite(z).all() else -z), np.zeros(0)
+    Y = W[:, A]
+    d = np.where(sA == -1, lo[A], hi[A])
+    solve = _multipliers(Y)
+    lam = solve(-(d + Y.T @ t))
+    z, info = dtrtrs(L, t + Y @ lam, lower=1, trans=1)
+    if info != 0 or not np.isfinite(z).all():
+        return None, lam
+    z = -z
+    t2 = t + L.T @ z + Y @ lam  # the correction's t (its d: the rows' residual)
+    dlam = solve(-(d - rows[A] @ z + Y.T @ t2))
+    dz, info = dtrtrs(L, t2 + Y @ dlam, lower=1, trans=1)
+    if info != 0 or not np.isfinite(dz).all():
+        return z, lam
+    return z - dz, lam + dlam
+
+
+def _multipliers(Y: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The solve ``rhs -> lam`` of ``(Y^T Y) lam = rhs`` for the active set's ``Y``.
+
+    Cholesky; rows dependent to rounding (a pivot below 1e-6 of the largest, ``cond``
+    beyond about 1e12, or a residual beyond 1e-8) go to :func:`_on_independent_rows`,
+    whose multipliers of the implied rows are zero where Cholesky's were noise along the
+    dependence.
+    """
+    S = Y.T @ Y
+    c, info = dpotrf(S, lower=1, clean=0)
+    if info == 0:
+        piv = np.diagonal(c)
+        if piv[piv.argmin()] < 1e-6 * piv[piv.argmax()]:
+            info = -1
+
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        if info == 0:
+            lam, bad = dpotrs(c, rhs, lower=1)
+            if bad == 0 and np.isfinite(lam).all() and not _MAX(np.abs(S @ lam - rhs)) > (
+                    1e-8 * max(1.0, float(_MAX(np.abs(rhs))))):
+                return lam
+        return _on_independent_rows(Y, S, rhs)  # dependent rows (degenerate)
+    return solve
+
+
+def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``S lam = rhs`` (``S = Y^T Y``) on the independent columns of ``Y`` only.
+
+    Independent by a pivoted QR (``|R_ii| > 1e-10 |R_00|``); the rest get zero
+    multipliers: at a degenerate vertex those rows are implied and hold exactly (the search
+    checks it), where a least-squares multiplier of the whole set missed them by rounding.
+    """
+    _, R, piv = scipy.linalg.qr(Y, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    rank = int(np.count_nonzero(diag > 1e-10 * diag[0])) if diag.size and diag[0] > 0 else 0
+    keep = np.sort(piv[:rank])
+    lam = np.zeros(rhs.size)
+    if rank:
+        Sk = S[np.ix_(keep, keep)]
+        c, info = dpotrf(Sk, lower=1, clean=0)
+        if info == 0:
+            lam_k, info = dpotrs(c, rhs[keep], lower=1)
+        lam[keep] = lam_k if info == 0 else np.linalg.lstsq(Sk, rhs[keep], rcond=None)[0]
+    return lam

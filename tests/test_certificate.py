@@ -1,0 +1,215 @@
+"""The solver's multipliers as a certificate (``ofmpc._certificate``): what it accepts.
+
+The certificate takes the solver's point as it is when the point and the solver's own
+multipliers satisfy the KKT conditions at rounding level.  These tests plant each kind of
+wrong certificate (a wrong sign, a multiplier on a row off its bound, a point off its
+rows, a point not stationary, a point off in a flat direction, non-finite multipliers) and
+check that each is refused and that the general way then decides; on drawn QPs and in
+closed loops drawn by the harness, a certified plan must be the general way's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ofmpc
+from ofmpc import simulate
+from ofmpc._certificate import ROUNDING, certified
+from ofmpc.refine import ActiveSetCheck
+from ofmpc.solvers import Status, get_backend
+from ofmpc.solvers.base import QPData
+from ofmpc.testing import strategies as sts
+
+from .test_refine_hot import _random_qp
+
+needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(), reason="needs daqp")
+needs_osqp = pytest.mark.skipif("osqp" not in ofmpc.available_backends(), reason="needs osqp")
+
+INF2 = (np.full(2, -np.inf), np.full(2, np.inf))
+L1, U1 = np.array([-np.inf]), np.array([1.0])
+G = np.array([-2.0, -2.0])  # min 1/2 |z|^2 + g'z, z1 + z2 <= 1: the optimum (0.5, 0.5)
+X = np.array([0.5, 0.5])
+Y_BOX, Y_ROW = np.zeros(2), np.array([1.5])  # z + g + lam (1, 1) = 0
+
+
+def _unit_check() -> ActiveSetCheck:
+    return ActiveSetCheck(np.eye(2), np.array([[1.0, 1.0]]), *INF2, np.eye(2))
+
+
+def _certify(check, x, g, l, u, y_box, y_rows):  # noqa: E741
+    """The certificate's verdict as refine forms its inputs (None: refused)."""
+    E = np.concatenate((g, check._ubox, u, check._nlbox, -l))
+    gap = E[g.size :] - np.vstack([check.rows, -check.rows]) @ x
+    return certified(check, x, g, E, gap, (y_box, y_rows))
+
+
+def test_a_right_certificate_is_accepted_as_it_is_with_its_residuals():
+    check = _unit_check()
+    v = _certify(check, X, G, L1, U1, Y_BOX, Y_ROW)
+    assert v is not None and v.ok and v.changes == 0
+    assert v.z is not X and np.array_equal(v.z, X)  # the solver's point, a copy
+    # residuals read later, from the certificate's own vectors
+    assert v.rows.tolist() == [0] and v.active == 1 and v.moved == 0.0
+    np.testing.assert_array_equal(v.multipliers, [1.5])
+    assert v.primal == 0.0 and v.dual == 0.0 and v.stationarity == 0.0
+    assert check.refine(X, G, L1, U1, (Y_BOX, Y_ROW)) == v  # refine's first test
+
+
+@pytest.mark.parametrize(("case", "x", "y_row"), [
+    ("wrong sign", X, np.array([-1.5])),
+    ("a multiplier on a row off its bound", np.array([0.4, 0.4]), np.array([1.6])),
+    ("no multiplier where one is needed", X, np.array([0.0])),
+    ("a multiplier on a row 1e-9 inside its bound", X - 5e-10, Y_ROW + 5e-10),
+    ("beyond its row by 1e-9", X + 5e-10, Y_ROW - 5e-10),
+    ("not stationary by 1e-10", X, Y_ROW + 1e-10),
+    ("a NaN multiplier", X, np.array([np.nan])),
+])
+def test_a_wrong_certificate_is_refused_and_the_general_way_decides(case, x, y_row):
+    check = _unit_check()
+    assert _certify(check, x, G, L1, U1, Y_BOX, y_row) is None, case
+    v = check.refine(x, G, L1, U1, (Y_BOX, y_row))
+    assert v.ok
+    np.testing.assert_allclose(v.z, [0.5, 0.5], rtol=0, atol=1e-15)
+
+
+def test_a_certificate_off_in_a_flat_direction_is_refused_at_rounding_level():
+    """A flat direction (curvature 1e-6) with gradients of 5e3 elsewhere: a stationarity
+    residual of 1e-9 moves the plan by 1e-3 there.  The check's own ``tol`` relative to
+    the gradient's scale would pass it; the certificate's rounding level per equation
+    does not (OSQP's point through qpsolvers, 1.3e-3 off, was accepted that way)."""
+    H = np.diag([1e-6, 1.0])
+    check = ActiveSetCheck(H, np.array([[0.0, 1.0]]), *INF2, np.sqrt(H))
+    g = np.array([-1e-6, -5e3])  # optimum z1 = 1, z2 on its row at 1 (lam = 5e3 - 1)
+    x_opt = np.array([1.0, 1.0])
+    l, u = np.array([-np.inf]), np.array([1.0])  # noqa: E741
+    y_row = np.array([5e3 - 1.0])
+    assert _certify(check, x_opt, g, l, u, np.zeros(2), y_row) is not None
+    x_off = np.array([1.0 + 1e-3, 1.0])  # the residual in z1: 1e-9, 1e-3 of the plan
+    assert _certify(check, x_off, g, l, u, np.zeros(2), y_row) is None
+    v = check.refine(x_off, g, l, u, (np.zeros(2), y_row))
+    assert v.ok
+    np.testing.assert_allclose(v.z, x_opt, rtol=0, atol=1e-12)
+
+
+def test_the_scaled_tests_accept_rounding_of_large_data():
+    """Bounds and gradients of 1e8: the unscaled tests fail at rounding; the scaled ones
+    (each row by its bound, each equation by its terms) accept it."""
+    check = ActiveSetCheck(np.eye(2), np.array([[1.0, 0.0]]), *INF2, np.eye(2))
+    g = np.array([-3e8, 0.0])
+    l, u = np.array([-np.inf]), np.array([1e8])  # noqa: E741
+    x = np.array([np.nextafter(1e8, np.inf), 0.0])  # beyond its row by its last bit
+    y_row = np.array([2e8])
+    v = _certify(check, x, g, l, u, np.zeros(2), y_row)
+    assert v is not None and v.primal <= check.tol * ROUNDING
+    assert v.stationarity <= check.tol * ROUNDING
+    far = np.array([1e8 * (1 + 1e-10), 0.0])  # 1e-10 relative beyond: refused
+    assert _certify(check, far, g, l, u, np.zeros(2), y_row) is None
+
+
+def test_multipliers_of_the_wrong_shape_or_none_are_no_certificate():
+    check = _unit_check()
+    assert _certify(check, X, G, L1, U1, None, Y_ROW) is None
+    assert _certify(check, X, G, L1, U1, np.zeros(3), Y_ROW) is None
+    assert _certify(check, X, G, L1, U1, Y_BOX, np.array([1.5, 0.0])) is None
+
+
+@needs_daqp
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31), nz=st.integers(1, 7), m=st.integers(1, 6))
+def test_daqp_s_certified_plan_is_the_general_way_s_on_drawn_qps(seed, nz, m):
+    H, C, lb, ub, l, u, g = _random_qp(seed, nz, m)  # noqa: E741
+    backend = get_backend("daqp")
+    backend.setup(QPData(H=H, g=g, C=C, l=l, u=u, lb=lb, ub=ub))
+    sol = backend.solve(g, l, u, lb, ub)
+    if sol.status is not Status.OPTIMAL:
+        return
+    L = np.linalg.cholesky(H)
+    cert, general = (ActiveSetCheck(H, C, lb, ub, L) for _ in range(2))
+    general.use_maps = general.use_certificates = False
+    a = cert.refine(sol.x, g, l, u, (sol.y_box, sol.y_rows))
+    b = general.refine(sol.x, g, l, u)
+    assert b.ok
+    if a.ok and a.moved == 0.0:  # certified (else the general way decided it too)
+        np.testing.assert_allclose(a.z, b.z, rtol=0, atol=1e-10 * max(1.0, np.abs(b.z).max()))
+        assert a.primal <= 1e-12 and a.stationarity <= 1e-12
+
+
+@needs_daqp
+@needs_osqp
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), nz=st.integers(1, 7), m=st.integers(1, 6))
+def test_an_inexact_solver_s_point_is_never_certified_off_the_optimum(seed, nz, m):
+    """OSQP's point and multipliers (its default accuracy): certified only where they are
+    the optimum to 1e-9; the plan the check accepts is DAQP's either way."""
+    H, C, lb, ub, l, u, g = _random_qp(seed, nz, m)  # noqa: E741
+    exact, osqp = get_backend("daqp"), get_backend("osqp")
+    qp = QPData(H=H, g=g, C=C, l=l, u=u, lb=lb, ub=ub)
+    exact.setup(qp)
+    osqp.setup(qp)
+    ref, sol = exact.solve(g, l, u, lb, ub), osqp.solve(g, l, u, lb, ub)
+    if ref.status is not Status.OPTIMAL or sol.status is not Status.OPTIMAL:
+        return
+    check = ActiveSetCheck(H, C, lb, ub, np.linalg.cholesky(H))
+    v = check.refine(sol.x, g, l, u, (sol.y_box, sol.y_rows))
+    tol = 1e-9 * max(1.0, np.abs(ref.x).max())
+    if v.ok:
+        np.testing.assert_allclose(v.z, ref.x, rtol=0, atol=tol)
+    if v.ok and v.moved == 0.0 and not np.allclose(sol.x, ref.x, rtol=0, atol=tol):
+        pytest.fail("OSQP's point certified off the optimum")
+
+
+@needs_daqp
+@settings(max_examples=8, deadline=None)
+@given(sts.scenarios(limits=("du", "u", "y")))
+def test_closed_loops_with_certificates_move_as_the_general_way(s):
+    """Drawn by the harness: the loop with certificates and the one without (maps and the
+    general way) take the same paths and moves (1e-9), and the certificate decides most
+    of the QP steps."""
+    from ofmpc import _certificate
+
+    runs = []
+    for cert in (True, False):
+        mpc = s.mpc(solver="daqp")
+        for rung in mpc._rungs:
+            rung.check.use_certificates = cert
+        calls = []
+        real = _certificate.certified
+
+        def spy(*a, _real=real, _calls=calls):
+            out = _real(*a)
+            _calls.append(out is not None)
+            return out
+        try:
+            _certificate_module_patch(spy)
+            tr = simulate(mpc, s.plant, s.steps, **s.signals)
+        finally:
+            _certificate_module_patch(real)
+        runs.append((np.asarray(tr.u), [str(p) for p in tr.path], calls))
+    (u_a, p_a, calls), (u_b, p_b, none) = runs
+    assert not none  # without certificates it is never asked
+    assert p_a == p_b
+    np.testing.assert_allclose(u_a, u_b, rtol=0, atol=1e-9 * max(1.0, np.abs(u_b).max()))
+    qp = p_a.count("qp")
+    assert len(calls) >= qp and (qp == 0 or sum(calls) >= 0.8 * qp)
+
+
+def _certificate_module_patch(fn):
+    from ofmpc import refine
+
+    refine.certified = fn
+
+
+def test_without_rows_the_certificate_is_stationarity_alone():
+    """No limit rows (an unconstrained QP through a QP backend): the optimum is certified
+    by stationarity; a point of the doubled Hessian's problem is not."""
+    H = np.array([[2.0, 0.5], [0.5, 1.0]])
+    check = ActiveSetCheck(H, np.zeros((0, 2)), *INF2, np.linalg.cholesky(H))
+    g = np.array([1.0, -1.0])
+    x = np.linalg.solve(H, -g)
+    none = np.zeros(0)
+    v = check.refine(x, g, none, none, (np.zeros(2), none))
+    assert v.ok and v.moved == 0.0 and v.active == 0 and v.rows.size == 0
+    assert _certify(check, np.linalg.solve(2 * H, -g), g, none, none, np.zeros(2), none) is None
