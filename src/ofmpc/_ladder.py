@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from . import blocking
-from .problem import bounds1
+from ._firstmove import bounds1
 from .solvers import Backend, Solution, Status
 
 if TYPE_CHECKING:
@@ -74,10 +74,10 @@ class QPSteps:
     def _limited(self, dn, hn, w, u_prev, time_limit, t0) -> Outcome:
         """The plan of a step whose unconstrained plan misses a limit (module docstring)."""
         P = self.problem
-        if P.lim1 is not None:  # one input: the bounds on floats; arrays only to recover
-            lo1, hi1 = bounds1(float(u_prev[0]), *P.lim1)
-            if not lo1 > hi1:  # (project then uses the same floats)
-                return self._qp(dn, hn, w, u_prev, lo1, hi1, time_limit, t0, None)
+        if P.lims is not None:  # few inputs: the bounds on floats; arrays only to recover
+            each = map(bounds1, u_prev.tolist(), *zip(*P.lims, strict=True))
+            if all(lo <= hi for lo, hi in each):
+                return self._qp(dn, hn, w, u_prev, None, None, time_limit, t0, None)
         lo, hi = P.first_move_bounds(u_prev)
         out = lo > hi
         if out.any():
@@ -115,9 +115,12 @@ class QPSteps:
                 if self._options["warm_start"] and backend.supports_warm_start:
                     warm = self._warm(D.nz, D.nv)
                 res = scaled_solve(backend, ws, warm, budget)
-                t_check = time.perf_counter()
-                verdict, status, why, iterations, seconds, x = _verify(rung, res)
-                self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
+                if time_limit is None:
+                    verdict, status, why, iterations, seconds, x = _verify(rung, res)
+                else:  # the reserve for the check: a running mean of its cost, doubled
+                    t_check = time.perf_counter()
+                    verdict, status, why, iterations, seconds, x = _verify(rung, res)
+                    self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
                 solve_time += seconds
                 if verdict is None:
                     failures.append(f"{backend.name}: {why}")
@@ -244,7 +247,9 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
     """
     D = ws.data
-    size = ws.data_scale()
+    size = ws.bound  # a bound of the data's size from fill (exact: data_scale)
+    if not size <= SCALE_FROM:
+        size = ws.data_scale()
     if not size > SCALE_FROM:  # the vectors are the library's own: the trusted entry
         return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
     s = 2.0 ** math.frexp(size)[1]

@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 from scipy.linalg.blas import ddot
 
+from ._firstmove import project1
 from ._ladder import Outcome, QPSteps
 from .disturbance import measured_disturbance
 from .exceptions import MeasurementError
-from .problem import project1
 from .solvers import Solution, Status
 
 __all__ = ["Stepping"]
@@ -199,8 +199,14 @@ class Stepping(QPSteps):
         return fp.meets_limits(fp.plan_of(dn)[0], hn)
 
     def _lean_qp(self, d: list[float], t0: float) -> np.ndarray:
-        """A scalar-route step whose unconstrained plan misses a limit: the array route."""
-        self._d  # noqa: B018  (the buffer brought up to date: the committed data)
+        """A scalar-route step whose unconstrained plan misses a limit: the array route.
+
+        The committed buffer becomes the spare (:meth:`_finish`): it is brought up to date
+        only when the last vector step's record shares it (a pending ``u_k``); the list
+        holds the committed data otherwise.
+        """
+        if self._du_pend is not None:
+            self._d  # noqa: B018  (a new buffer: the record's data stay as they were)
         dn = self._d_next
         dn[:] = d
         o1 = self._lean[1]  # type: ignore[index]

@@ -19,10 +19,13 @@ folded at set-up (``f`` and ``b`` are never formed on the step's path).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
+from scipy.linalg.blas import ddot
 
+from ._firstmove import FLOAT_INPUTS, project1
 from ._rows import first_reachable, limit_rows
 from .exceptions import ConfigurationError
 from .limits import Limits, ResolvedLimits
@@ -84,6 +87,7 @@ class ProblemData:
     g0: np.ndarray
     M_soft: np.ndarray
     box_scale: float
+    lims: tuple[tuple[float, float, float, float], ...] | None
     lim1: tuple[float, float, float, float] | None
     has_constraints: bool
     Z2: np.ndarray
@@ -166,13 +170,16 @@ class ProblemData:
             ("nz", nz), ("H", 0.5 * (H + H.T)), ("soft_weight", soft_weight), ("g0", g0),
             ("M_soft", np.ascontiguousarray(P.M[self.f_idx])),
             ("box_scale", float(box[box < np.inf].max(initial=0.0))),
-            #: one input's (du_min, du_max, u_min, u_max) as floats (the scalar route)
-            ("lim1", None if lim is None or P.nu != 1 else tuple(
-                float(v[0]) for v in (lim.du_min, lim.du_max, lim.u_min, lim.u_max))),
+            #: each input's (du_min, du_max, u_min, u_max) as floats, up to FLOAT_INPUTS
+            #: inputs (the projection and the recovery test on floats); lim1: one input's
+            ("lims", None if lim is None or P.nu > FLOAT_INPUTS else tuple(tuple(
+                float(v[i]) for v in (lim.du_min, lim.du_max, lim.u_min, lim.u_max))
+                for i in range(P.nu))),
             ("has_constraints", bool(self.C.shape[0] or np.isfinite(self.lb[:nv]).any()
                                      or np.isfinite(self.ub[:nv]).any())),
         ):
             set_(self, name, value)
+        set_(self, "lim1", self.lims[0] if self.lims is not None and P.nu == 1 else None)
         # the row bounds of a step, [l; u] = [l0; u0] - Z2 h: the hard rows move with
         # u_{k-1} (a part of h), the output rows with f = M h (StepWorkspace.fill)
         Z = np.zeros((self.C.shape[0], P.history_size))
@@ -271,40 +278,18 @@ class ProblemData:
         the amplitude limits to the rounding of that one addition.  An input beyond its
         range farther than one move returns gets its recovery move (toward the range at
         the rate limit).  ``bounds``: this step's :meth:`first_move_bounds`, when known.
-        One input: the same arithmetic on Python floats (:func:`project1`).
+        Up to :data:`FLOAT_INPUTS` inputs: the same arithmetic on Python floats
+        (:func:`project1`).
         """
         if self.limits is None:
             return du0
-        if self.lim1 is not None and bounds is None:
-            return np.array((project1(float(du0[0]), float(u_prev[0]), *self.lim1),))
+        if self.lims is not None and bounds is None:
+            return np.array([project1(a, b, *q) for a, b, q in zip(
+                du0.tolist(), u_prev.tolist(), self.lims, strict=True)])
         lo, hi = self.first_move_bounds(u_prev) if bounds is None else bounds
         du = np.minimum(np.maximum(du0, lo), hi)
         cross = lo > hi  # an input beyond its range: its recovery move at the rate limit
         return np.where(cross, np.where(lo > 0, hi, lo), du) if cross.any() else du
-
-
-def bounds1(up: float, dmin: float, dmax: float, umin: float,
-            umax: float) -> tuple[float, float]:
-    """:meth:`ProblemData.first_move_bounds` of one input, on floats (same steps, same rounding)."""
-    lo = max(dmin, umin - up)
-    hi = min(dmax, umax - up)
-    if lo > hi and lo - hi <= 1e-12 * max(1.0, abs(up)):  # beyond the range by rounding: at it
-        lo = hi = dmin if dmin > hi else min(dmax, lo)
-    return lo, hi
-
-
-def project1(du0: float, up: float, dmin: float, dmax: float, umin: float,
-             umax: float) -> float:
-    """:meth:`ProblemData.project` of one input, on floats (same steps, same rounding)."""
-    lo, hi = umin - up, umax - up  # bounds1's max/min as comparisons (the same choices)
-    lo, hi = (lo if lo > dmin else dmin), (hi if hi < dmax else dmax)
-    if lo <= hi:  # the common case
-        x = lo if lo > du0 else du0
-        return hi if hi < x else x
-    lo, hi = bounds1(up, dmin, dmax, umin, umax)
-    if lo > hi:  # beyond its range: the recovery move at the rate limit
-        return hi if lo > 0 else lo
-    return min(max(du0, lo), hi)
 
 
 class StepWorkspace:
@@ -314,7 +299,7 @@ class StepWorkspace:
     backends read them, the optimality check reads ``l`` and ``u`` together).
     """
 
-    __slots__ = ("data", "g", "l", "u", "lu", "_buf", "_finite", "_c")
+    __slots__ = ("data", "g", "l", "u", "lu", "bound", "_buf", "_finite", "_c", "_ab")
 
     def __init__(self, data: ProblemData) -> None:
         self.data = data
@@ -325,6 +310,17 @@ class StepWorkspace:
         self.l, self.u = self.lu[:m], self.lu[m:]
         # g and the finite row bounds: their indices in [g; l; u] are fixed (data_scale)
         self._finite = None if np.isfinite(buf).all() else np.flatnonzero(np.isfinite(buf))
+        # |g|, |l|, |u| <= a + b |d|_inf on finite entries (fill: g_v = K_g d, the rows
+        # lu0 - Z2 h; b the larger row sum), so data_scale is needed only where that bound
+        # with |d|_2 >= |d|_inf passes SCALE_FROM (mostly SISO: the free response cancels
+        # in K_g d, and MIMO row sums are large)
+        rows = np.isfinite(data.lu0)
+        a = max(data.box_scale, float(np.abs(data.lu0[rows]).max(initial=0.0)),
+                float(np.abs(data.g0).max(initial=0.0)))
+        b = max(float(np.abs(data.K_g).sum(axis=1).max(initial=0.0)),
+                float(np.abs(data.Z2[rows]).sum(axis=1).max(initial=0.0)))
+        self._ab = (a, b)
+        self.bound = math.inf
         self._c = {soft: np.concatenate([data.checks_all[3] if soft else data.checks_hard[3],
                                          np.zeros((data.checks_all if soft
                                                    else data.checks_hard)[1].size)])
@@ -342,9 +338,12 @@ class StepWorkspace:
         gv = self.g[: D.nv]
         if w.shape[0] == D.predictor.ny:
             np.dot(D.K_g, d, out=gv)
+            a, b = self._ab
+            self.bound = a + b * math.sqrt(ddot(d, d))  # >= every |entry| (NaN: none)
         else:
             np.dot(D.K_gw, w, out=gv)
             gv += D.K_gh @ h
+            self.bound = math.inf
         if self.lu.size:
             # one product: u_{k-1} is a part of h (the controller passes h's own)
             np.subtract(D.lu0, D.Z2.dot(h), out=self.lu)
@@ -359,6 +358,7 @@ class StepWorkspace:
         :meth:`fill`; incremental form only.
         """
         move = np.where(lo > 0, hi, lo)  # as the controller's recovery
+        self.bound = math.inf
         D = self.data
         for c in np.flatnonzero(out):
             rows = np.flatnonzero(D.row_channel[: D.m_hard] == c)
