@@ -247,9 +247,7 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
     """
     D = ws.data
-    size = ws.bound  # a bound of the data's size from fill (exact: data_scale)
-    if not size <= SCALE_FROM:
-        size = ws.data_scale()
+    size = ws.data_scale()
     if not size > SCALE_FROM:  # the vectors are the library's own: the trusted entry
         return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
     s = 2.0 ** math.frexp(size)[1]

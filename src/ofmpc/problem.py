@@ -19,11 +19,9 @@ folded at set-up (``f`` and ``b`` are never formed on the step's path).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg.blas import ddot
 
 from ._firstmove import FLOAT_INPUTS, project1
 from ._rows import first_reachable, limit_rows
@@ -299,7 +297,7 @@ class StepWorkspace:
     backends read them, the optimality check reads ``l`` and ``u`` together).
     """
 
-    __slots__ = ("data", "g", "l", "u", "lu", "bound", "_buf", "_finite", "_c", "_ab")
+    __slots__ = ("data", "g", "l", "u", "lu", "_buf", "_finite", "_c")
 
     def __init__(self, data: ProblemData) -> None:
         self.data = data
@@ -310,17 +308,6 @@ class StepWorkspace:
         self.l, self.u = self.lu[:m], self.lu[m:]
         # g and the finite row bounds: their indices in [g; l; u] are fixed (data_scale)
         self._finite = None if np.isfinite(buf).all() else np.flatnonzero(np.isfinite(buf))
-        # |g|, |l|, |u| <= a + b |d|_inf on finite entries (fill: g_v = K_g d, the rows
-        # lu0 - Z2 h; b the larger row sum), so data_scale is needed only where that bound
-        # with |d|_2 >= |d|_inf passes SCALE_FROM (mostly SISO: the free response cancels
-        # in K_g d, and MIMO row sums are large)
-        rows = np.isfinite(data.lu0)
-        a = max(data.box_scale, float(np.abs(data.lu0[rows]).max(initial=0.0)),
-                float(np.abs(data.g0).max(initial=0.0)))
-        b = max(float(np.abs(data.K_g).sum(axis=1).max(initial=0.0)),
-                float(np.abs(data.Z2[rows]).sum(axis=1).max(initial=0.0)))
-        self._ab = (a, b)
-        self.bound = math.inf
         self._c = {soft: np.concatenate([data.checks_all[3] if soft else data.checks_hard[3],
                                          np.zeros((data.checks_all if soft
                                                    else data.checks_hard)[1].size)])
@@ -338,12 +325,9 @@ class StepWorkspace:
         gv = self.g[: D.nv]
         if w.shape[0] == D.predictor.ny:
             np.dot(D.K_g, d, out=gv)
-            a, b = self._ab
-            self.bound = a + b * math.sqrt(ddot(d, d))  # >= every |entry| (NaN: none)
         else:
             np.dot(D.K_gw, w, out=gv)
             gv += D.K_gh @ h
-            self.bound = math.inf
         if self.lu.size:
             # one product: u_{k-1} is a part of h (the controller passes h's own)
             np.subtract(D.lu0, D.Z2.dot(h), out=self.lu)
@@ -358,7 +342,6 @@ class StepWorkspace:
         :meth:`fill`; incremental form only.
         """
         move = np.where(lo > 0, hi, lo)  # as the controller's recovery
-        self.bound = math.inf
         D = self.data
         for c in np.flatnonzero(out):
             rows = np.flatnonzero(D.row_channel[: D.m_hard] == c)
