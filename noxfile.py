@@ -19,7 +19,7 @@ _PINNED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 @nox.session
 def soak(session: nox.Session) -> None:
-    """The 10^6-step soak with planted faults (about 70-90 s)."""
+    """The 10^6-step soak with planted faults (about 70-120 s)."""
     session.install(".[all]")
     session.env.update(_PINNED)
     session.run("pytest", "-q", "-m", "slow", "-s", "tests/test_soak.py", *session.posargs)

@@ -17,14 +17,21 @@ import numpy as np
 import pytest
 
 import ofmpc
-from ofmpc import _stepping
+from ofmpc import _stepping, refine
 from ofmpc import controller as ctl
 from ofmpc.exceptions import MeasurementError
 from ofmpc.fastpath import FastPath
 from ofmpc.problem import Problem
 from ofmpc.refine import ActiveSetCheck, Verdict
 
-from . import test_faults, test_hostile, test_output_limits, test_soak, test_step_core
+from . import (
+    test_certificate,
+    test_faults,
+    test_hostile,
+    test_output_limits,
+    test_soak,
+    test_step_core,
+)
 
 needs_daqp = pytest.mark.skipif("daqp" not in ofmpc.available_backends(),
                                 reason="the detectors use DAQP")
@@ -36,6 +43,12 @@ def _no_verification(mp: pytest.MonkeyPatch) -> None:
     def accept(self, x, g, l, u, duals=None):  # noqa: E741
         return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
     mp.setattr(ActiveSetCheck, "refine", accept)
+
+
+def _certificate_accepts_every_point(mp: pytest.MonkeyPatch) -> None:
+    def accept(check, x, g, E, gap, duals):
+        return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
+    mp.setattr(refine, "certified", accept)  # the solver's multipliers taken on trust
 
 
 def _time_limit_dropped(mp: pytest.MonkeyPatch) -> None:
@@ -114,6 +127,7 @@ def _lean_test_accepts_every_plan(mp: pytest.MonkeyPatch) -> None:
 
 MUTANTS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {
     "verification disabled": _no_verification,
+    "the certificate accepts every point with multipliers": _certificate_accepts_every_point,
     "time limit dropped": _time_limit_dropped,
     "hold() does not shift the inputs": _hold_does_not_shift_inputs,
     "state() drops the plan": _state_drops_the_plan,
@@ -152,6 +166,9 @@ DETECTORS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {
     "lean routes = general route": lambda mp: (
         test_step_core.test_the_siso_float_route_equals_the_array_route_in_both_forms(
             "incremental", test_step_core.ROUTE_LIMITS)),
+    "certificate": lambda mp: (
+        test_certificate.test_a_wrong_certificate_is_refused_and_the_general_way_decides(
+            "wrong sign", np.array([0.5, 0.5]), np.array([-1.5]))),
     "soak (60 000 steps)": _soak,
 }
 
@@ -210,7 +227,12 @@ def test_the_soak_alone_kills_most_mutants():
     assert rate >= SOAK_KILL_RATE
 
 
-#: Measured: 9 of 11.  The two the soak alone misses are killed by the targeted detectors:
-#: the verification off needs a wrong solver (the soak's DAQP is right), and hold() not
-#: shifting the inputs changes nothing the soak compares (its plans stay feasible).
-SOAK_KILL_RATE = 0.8
+#: Measured: 8 of 12 (9 of 11 before DAQP's multipliers became the check's certificate).
+#: The four the soak alone misses are killed by the targeted detectors: the verification
+#: off and the certificate taken on trust need a wrong solver (the soak's DAQP is right);
+#: hold() not shifting the inputs changes nothing the soak compares (its plans stay
+#: feasible); and with the projection off, every plan the soak applies now meets its
+#: bounds exactly anyway (DAQP's certified points, the general way's refined plans after
+#: iterative refinement, where the refined plans had been off by rounding), so only
+#: "applied moves exact" (a point a little beyond a limit) shows it.
+SOAK_KILL_RATE = 0.65

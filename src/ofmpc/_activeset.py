@@ -134,9 +134,9 @@ _SUM = np.add.reduce
 #: point is taken as it is only at that level, since the general way's plan is the
 #: exact optimum of its active set while that one is the solver's), and the wrong-signed
 #: multipliers a plan may have and be accepted at once (within ``tol`` only when no set
-#: without those rows verifies: :meth:`ActiveSetCheck._search`).  (At the check's ``tol`` itself,
-#: OSQP's point through qpsolvers, 1.3e-3 off in a flat direction, passed the
-#: stationarity test scaled by ``|g| = 5e3``, the soft limits' weights.)
+#: without those rows verifies: :meth:`ActiveSetCheck._search`).  At the check's ``tol``
+#: itself, OSQP's point through qpsolvers, 1.3e-3 off in a flat direction, passed the
+#: stationarity test scaled by ``|g| = 5e3``, the soft limits' weights.
 ROUNDING = 1e-3
 
 #: Memory kept for the maps of the active sets met (bytes); beyond it they are rebuilt.

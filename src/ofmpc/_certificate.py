@@ -5,15 +5,20 @@ and returns the multipliers of that set, exactly zero on every other row.  Its p
 and multipliers ``y = (y_box, y_rows)`` (the convention of :mod:`ofmpc.solvers.kkt`:
 ``H x + g + C^T y + y_box = 0``, ``y >= 0`` at an upper bound) are then a certificate that
 :class:`~ofmpc.refine.ActiveSetCheck` verifies on the QP's own data, by the tests of its
-general way (the module docstring of :mod:`ofmpc.refine`), each applied unscaled (every
-scale is at least 1, so passing unscaled passes the scaled test):
+general way (the module docstring of :mod:`ofmpc.refine`) at rounding level,
+``tol = ROUNDING kkt_tol`` (1e-12 by default: the solver's point is taken as it is only
+where it is the optimum to rounding), each first applied unscaled (every scale is at least
+1, so passing unscaled passes the scaled test):
 
-* primal: every row within ``tol`` of its bounds (``gap = [hi - r; r - lo] >= -tol``);
+* primal: every row within ``tol`` of its bounds (``gap = [hi - r; r - lo] >= -tol``;
+  where that fails, each row relative to ``max(1, |bound|)``);
 * dual signs and complementarity in one test: a multiplier ``> 0`` only where its row is
   on its upper bound within ``tol``, ``< 0`` only on its lower one (an equality row takes
   either sign); so every row off its bound has a multiplier of exactly zero;
-* stationarity: ``||H x + g + C^T y||_2 <= tol`` (and where that fails, the scaled test
-  ``||.||_inf <= tol max(|g|_inf, |H x|_inf, 1)``).
+* stationarity: ``||H x + g + C^T y||_2 <= tol``, and where that fails, each equation
+  within ``tol`` of the size of its own terms, ``max(1, |g_i| + (|H| |x| + |R^T| |y|)_i)``
+  (a scale common to all equations, such as ``max|g|``, passed OSQP's point 1.3e-3 off in
+  a flat direction: the soft limits' weights, 5e3, set it).
 
 A point that passes is accepted as it is: it meets the conditions the general way asks of
 its refined plan, which on the same active set differs from it by rounding (the tests
