@@ -3,7 +3,8 @@
 :class:`~ofmpc.refine.ActiveSetCheck` (its steps 2 and 4) solves, on a guess ``A`` of the
 active set, ``min 1/2 z^T H z + g^T z`` with the rows of ``A`` on their bounds, by the
 range-space method with the factor ``H = L L^T`` the controller already has; dependent
-rows (a degenerate vertex) are solved on an independent subset.
+rows (a degenerate vertex) are solved on an independent subset.  Beside it, the check's
+multipliers of the right signs at a given point (NNLS) and its stationarity measure.
 """
 
 from __future__ import annotations
@@ -12,11 +13,12 @@ from collections.abc import Callable
 
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 
 from ._activeset import _MAX
 
-__all__ = ["on_active_set"]
+__all__ = ["on_active_set", "signed_multipliers", "stationarity"]
 
 
 def on_active_set(L: np.ndarray, W: np.ndarray, rows: np.ndarray, t: np.ndarray,
@@ -99,3 +101,39 @@ def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.nd
             lam_k, info = dpotrs(c, rhs[keep], lower=1)
         lam[keep] = lam_k if info == 0 else np.linalg.lstsq(Sk, rhs[keep], rcond=None)[0]
     return lam
+
+
+def signed_multipliers(H: np.ndarray, absH: np.ndarray, rows: np.ndarray, tol: float,
+                       z: np.ndarray, g: np.ndarray, A: np.ndarray,
+                       sA: np.ndarray) -> np.ndarray | None:
+    """Multipliers of the right signs on the rows ``A`` that make ``z`` stationary (NNLS).
+
+    None when none does to ``tol`` (:func:`stationarity`); ``absH = |H|``.
+    """
+    cols = rows[A].T * np.where(sA == -1, -1.0, 1.0)
+    free = np.nonzero(sA == 2)[0]
+    M = np.hstack([cols, -cols[:, free]]) if free.size else cols
+    target = -(H @ z + g)
+    mu, _ = scipy.optimize.nnls(M, target)
+    lam = mu[: A.size] * np.where(sA == -1, -1.0, 1.0)
+    if free.size:
+        lam[free] -= mu[A.size :]
+    return lam if stationarity(H, absH, rows, z, g, A, lam) <= tol else None
+
+
+def stationarity(H: np.ndarray, absH: np.ndarray, rows: np.ndarray, z: np.ndarray,
+                 g: np.ndarray, A: np.ndarray, lam: np.ndarray) -> float:
+    """``max_i |H z + g + C_A^T lam|_i / max(1, |g_i| + (|H| |z| + |C_A^T| |lam|)_i)``.
+
+    Each equation by the size of its own terms (inf when not finite).  A scale common to
+    all, such as ``max |g|``, is set by the largest terms (the soft limits' weights, 5e3)
+    and passed residuals of 5e-6 in the equations of the moves, whose terms are of order
+    1e-4: plans 3e-5 off in a flat direction.
+    """
+    RA = rows[A]
+    grad = H @ z + g + RA.T @ lam
+    if not np.isfinite(grad).all():
+        return float("inf")
+    scale = np.abs(g) + absH @ np.abs(z) + np.abs(RA).T @ np.abs(lam)
+    np.maximum(scale, 1.0, out=scale)
+    return float(_MAX(np.abs(grad) / scale, initial=0.0))

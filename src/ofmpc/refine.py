@@ -20,7 +20,7 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
    ``tol`` but beyond rounding, ``ROUNDING tol``, is accepted only when no set without
    that row verifies: the row leaves as in 5 first); the stationarity residual
    ``H z + g + C_A^T lambda`` is computed with the QP's own ``H`` and each equation must
-   be within ``tol`` of the size of its own terms (:meth:`ActiveSetCheck._stationarity`);
+   be within ``tol`` of the size of its own terms (:func:`ofmpc._eqsolve.stationarity`);
    complementarity: inactive rows have ``lambda = 0``, and every row of ``A`` must be on
    its bound at ``z`` within ``tol`` (independent rows are, by the solve; a row that is
    not leaves ``A``);
@@ -29,12 +29,13 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
    pivoting; the others get no multiplier and must hold as in 3) and has many
    multipliers: the non-negative least squares (NNLS) on the active columns looks for
    one of the right signs before any row leaves;
-5. when 3-4 fail, the active set is corrected (violated rows enter; when none is, the
-   row with the most wrong-signed multiplier leaves) and 2-4 are repeated, at most
-   ``max_changes`` times;
+5. when 3-4 fail, the active set is corrected (violated rows enter; when none is, or when
+   their entering would return to a set already tried, the row with the most
+   wrong-signed multiplier leaves) and 2-4 are repeated, at most ``max_changes`` times;
 6. when no refinement passes (an ill-conditioned active set, whose equality-constrained
    solve loses digits), the solver's point itself is checked: within ``tol`` of every
-   row, with multipliers of the right signs (NNLS) that make it stationary to ``tol``.
+   row, with multipliers of the right signs (NNLS) that make it stationary to ``tol``,
+   each row with a multiplier on its bound within ``tol``.
    A point that passes is accepted as it is; otherwise the plan is rejected.
 
 An accepted plan is then the QP's optimum to rounding, whatever the solver's accuracy.
@@ -56,12 +57,11 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 from scipy.linalg.lapack import dtrtrs
 
 from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, ROUNDING, Verdict, _Map
 from ._certificate import certified, certifier
-from ._eqsolve import on_active_set
+from ._eqsolve import on_active_set, signed_multipliers, stationarity
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
@@ -276,7 +276,9 @@ class ActiveSetCheck:
         # plan (a multiplier of -4.8e-6 within tol of |g| = 5e3, the soft limits' weight,
         # left OSQP's plan 3.2e-5 from the optimum in a flat direction)
         strict, loose = self.tol * ROUNDING, None
+        seen: set[bytes] = set()
         for changes in range(self.max_changes + 1):
+            seen.add(side.tobytes())
             A = np.nonzero(side)[0]
             z, lam = self._solve(t, A, side[A], lo, hi)
             if z is None:
@@ -300,10 +302,10 @@ class ActiveSetCheck:
             if primal <= self.tol and dual > strict:
                 # a degenerate active set (dependent rows) has many multipliers: look
                 # for one of the right signs at this z before giving a row up
-                lam_nn = self._signed_multipliers(z, g, A, sA)
+                lam_nn = signed_multipliers(self.H, self._absH, self.rows, self.tol, z, g, A, sA)
                 if lam_nn is not None:
                     lam, dual = lam_nn, 0.0
-            stat = self._stationarity(z, g, A, lam)
+            stat = stationarity(self.H, self._absH, self.rows, z, g, A, lam)
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
@@ -322,10 +324,15 @@ class ActiveSetCheck:
             if enter_hi.any() or enter_lo.any():
                 if (side[enter_hi] == 1).all() and (side[enter_lo] == -1).all():
                     break  # only active rows missed (the solve lost digits): no new guess
-                side[enter_hi] = 1
-                side[enter_lo] = -1
-            else:
-                side[A[int(np.argmax(wrong))]] = 0
+                entered = side.copy()
+                entered[enter_hi] = 1
+                entered[enter_lo] = -1
+                if entered.tobytes() not in seen or not dual > strict:
+                    side = entered
+                    continue
+                # back to a set already tried (a row dropped as dependent re-enters): the
+                # row with the most wrong-signed multiplier leaves instead
+            side[A[int(np.argmax(wrong))]] = 0
         return loose, last, side
 
     def _map(self, act: np.ndarray, eq: np.ndarray, key: bytes) -> _Map | None:
@@ -361,43 +368,21 @@ class ActiveSetCheck:
         at_lo = r - lo <= self.active_tol * slo
         side = np.where(lo == hi, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
         A = np.nonzero(side)[0]
-        lam = self._signed_multipliers(x, g, A, side[A]) if A.size else np.zeros(0)
+        lam = (signed_multipliers(self.H, self._absH, self.rows, self.tol, x, g, A, side[A])
+               if A.size else np.zeros(0))
         if lam is None:
             return None
-        stat = self._stationarity(x, g, A, lam)
+        stat = stationarity(self.H, self._absH, self.rows, x, g, A, lam)
         if stat > self.tol:
             return None
+        # complementarity: a row with a multiplier is on its bound within tol (without
+        # it, qpsolvers:clarabel's point 2.3e-9 inside a rate limit, multiplier -0.18
+        # there, was accepted 5.8e-7 from the optimum, its objective 2.7e-9 above)
+        sA = side[A]
+        off = np.where(sA == -1, (r - lo)[A] / slo[A], (hi - r)[A] / shi[A])
+        if not (np.abs(np.where((lam != 0) & (sA != 2), off, 0.0)) <= self.tol).all():
+            return None
         return Verdict(x.copy(), True, "", primal, 0.0, stat, -1, A.size, 0.0, A - self.nb, lam)
-
-    def _signed_multipliers(self, z: np.ndarray, g: np.ndarray, A: np.ndarray,
-                            sA: np.ndarray) -> np.ndarray | None:
-        """Multipliers of the right signs that make ``z`` stationary (NNLS), or None."""
-        cols = self.rows[A].T * np.where(sA == -1, -1.0, 1.0)
-        free = np.nonzero(sA == 2)[0]
-        M = np.hstack([cols, -cols[:, free]]) if free.size else cols
-        target = -(self.H @ z + g)
-        mu, _ = scipy.optimize.nnls(M, target)
-        lam = mu[: A.size] * np.where(sA == -1, -1.0, 1.0)
-        if free.size:
-            lam[free] -= mu[A.size :]
-        return lam if self._stationarity(z, g, A, lam) <= self.tol else None
-
-    def _stationarity(self, z: np.ndarray, g: np.ndarray, A: np.ndarray,
-                      lam: np.ndarray) -> float:
-        """``max_i |H z + g + C_A^T lam|_i / max(1, |g_i| + (|H| |z| + |C_A^T| |lam|)_i)``.
-
-        Each equation by the size of its own terms (inf when not finite).  A scale common
-        to all, such as ``max |g|``, is set by the largest terms (the soft limits'
-        weights, 5e3) and passed residuals of 5e-6 in the equations of the moves, whose
-        terms are of order 1e-4: plans 3e-5 off in a flat direction.
-        """
-        RA = self.rows[A]
-        grad = self.H @ z + g + RA.T @ lam
-        if not np.isfinite(grad).all():
-            return float("inf")
-        scale = np.abs(g) + self._absH @ np.abs(z) + np.abs(RA).T @ np.abs(lam)
-        np.maximum(scale, 1.0, out=scale)
-        return float(_MAX(np.abs(grad) / scale, initial=0.0))
 
     def _solve(self, t: np.ndarray, A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
                hi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:

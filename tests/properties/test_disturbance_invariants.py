@@ -159,11 +159,12 @@ def test_unconstrained_equivalence_with_measured_disturbances(s):
 @examples(4)
 @given(sts.scenarios(limits=("du", "u"), steps=40, **MEASURED))
 def test_backends_agree_with_measured_disturbances(s):
-    # hard limits only.  With soft output limits the dev profile still finds degenerate
-    # vertices where a backend disagrees (beside the cases near the end of the file, now
-    # fixed): qpsolvers:clarabel's point rejected where DAQP solves, and clarabel's point
-    # accepted as it is 4e-8 from the optimum (its tracking objective 4.1e-9 off, the
-    # agreement allows 1e-10)
+    # hard limits only.  With soft output limits the dev profile now passes (40 examples)
+    # but the nightly one finds qpsolvers:clarabel falling back at degenerate vertices
+    # where DAQP solves (test_qpsolvers_clarabel_agrees_inside_a_rate_limit, a strict
+    # xfail); the acceptances of points off the optimum it had found (clarabel's 4e-8,
+    # qpsolvers:clarabel's 5.8e-7) are fixed: per-equation stationarity, and
+    # complementarity in the check's last resort
     inv.assert_backends_agree(s.mpc(), QP_SOLVERS, s.plant, 40, allow_fallback=FALLS_BACK,
                               **s.signals)
 
@@ -379,3 +380,65 @@ def test_offset_free_with_limits_and_a_measured_disturbance_on_two_limits():
                  limits=Limits(du_min=-1.0, du_max=1.0, u_min=[-1.0, -1.0, -1.603022689155527],
                                u_max=[2.224744871391589, 1.3692744729379986, 1.0]))
     inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)
+
+
+def _clarabel_inside_a_rate_limit():
+    """Found by the nightly profile once soft output limits joined the backend property:
+    2 x 2, N = 2, Nu = 1, a measured disturbance step; at step 10 qpsolvers:clarabel's
+    point lies 2.3e-9 inside the lower rate limit of the first input, where DAQP's optimum
+    is on it (multiplier -0.18)."""
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    model = ARXModel(A=[[[0.0, 0.0], [0.0, -0.5]]],
+                     B=[[[0.44721359549995787, -0.22360679774997896],
+                         [0.11180339887498948, 0.22360679774997896]]],
+                     Bv=[[[-0.5], [-0.25]]])
+    k = np.arange(40)[:, None]
+    return Scenario(
+        model=model, plant=model, tuning=Tuning(N=2, Nu=1, No=0, Qy=1.0, Qu=0.5), steps=40,
+        reference=np.tile([-1.0, 0.0], (40, 1)), input_disturbance=np.zeros((40, 2)),
+        output_disturbance=np.zeros((40, 2)),
+        measured_disturbance=np.where(k >= 1, 0.5, 0.0) * np.ones((40, 1)),
+        limits=Limits(du_min=[-0.0625, -0.0625], du_max=[1.0, 1.0],
+                      u_min=[-2.7888543819998324, -1.0], u_max=[1.0, 2.118033988749895],
+                      y_min=[-1.5, -0.5], y_max=[0.125, 0.125]))
+
+
+def _needs_clarabel_via_qpsolvers():
+    from ofmpc import available_backends
+
+    if "daqp" not in NATIVE_QP or "qpsolvers:clarabel" not in available_backends(
+            include_qpsolvers=True):
+        pytest.skip("needs daqp and qpsolvers:clarabel")
+
+
+def test_a_point_inside_its_bound_with_a_multiplier_there_is_not_accepted():
+    """The check's last resort (the solver's point as it is) asks complementarity too:
+    qpsolvers:clarabel's point, 2.3e-9 inside the rate limit that carries a multiplier of
+    -0.18, had been accepted 5.8e-7 from the optimum (objective 2.7e-9 above, the
+    agreement allows 1e-10).  Every plan accepted on the way is DAQP's; at step 10 the
+    check now rejects the point (an honest fallback) or finds the optimum."""
+    _needs_clarabel_via_qpsolvers()
+    s = _clarabel_inside_a_rate_limit()
+    ref, mpc = s.mpc(solver="daqp"), s.mpc(solver="qpsolvers:clarabel")
+    for tr_mpc in (ref, mpc):
+        simulate(tr_mpc, s.plant, 11, **{k: v[:11] for k, v in s.signals.items()})
+    assert ref.last.path == "qp"
+    if mpc.last.path == "qp":
+        np.testing.assert_allclose(mpc.last.z, ref.last.z, rtol=0, atol=1e-9)
+    else:
+        assert mpc.last.path == "fallback"
+        assert "no verified optimum" in mpc.last.raw_status
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "qpsolvers:clarabel at a degenerate soft-limit vertex: the search from its interior "
+    "point (rows within 1e-6 of two nearly parallel soft rows) finds no verified optimum "
+    "in 4 corrections and the step falls back where DAQP solves; found by the nightly "
+    "profile"))
+def test_qpsolvers_clarabel_agrees_inside_a_rate_limit():
+    _needs_clarabel_via_qpsolvers()
+    s = _clarabel_inside_a_rate_limit()
+    inv.assert_backends_agree(s.mpc(), ["daqp", "qpsolvers:clarabel"], s.plant, 40,
+                              **s.signals)
