@@ -213,3 +213,31 @@ def test_without_rows_the_certificate_is_stationarity_alone():
     v = check.refine(x, g, none, none, (np.zeros(2), none))
     assert v.ok and v.moved == 0.0 and v.active == 0 and v.rows.size == 0
     assert _certify(check, np.linalg.solve(2 * H, -g), g, none, none, np.zeros(2), none) is None
+
+
+@needs_daqp
+@needs_osqp
+def test_the_certificate_is_tried_for_active_set_solvers_only(monkeypatch):
+    """DAQP (and qpsolvers' active-set solvers) declare exact multipliers; OSQP's and the
+    interior-point solvers' points never pass the certificate, so the controller does not
+    spend the attempt on them (their plans go the general way, verified as before)."""
+    from ofmpc import MPC, ARXModel, Limits, refine
+    from ofmpc.solvers import get_backend
+
+    assert get_backend("daqp").exact_duals and not get_backend("osqp").exact_duals
+    assert not get_backend("clarabel").exact_duals
+    if "qpsolvers:daqp" in ofmpc.available_backends(include_qpsolvers=True):
+        assert get_backend("qpsolvers:daqp").exact_duals
+        assert not get_backend("qpsolvers:osqp").exact_duals
+    calls: list[bool] = []
+    real = refine.certified
+    monkeypatch.setattr(refine, "certified",
+                        lambda *a: calls.append(True) or real(*a))
+    model = ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+    limits = Limits(du_min=-0.08, du_max=0.08, u_min=-0.2, u_max=1.6)
+    for name, tried in (("osqp", False), ("daqp", True)):
+        calls.clear()
+        mpc = MPC(model, N=10, limits=limits, solver=name)
+        tr = simulate(mpc, model, 60, reference=1.2)
+        assert "qp" in [str(p) for p in tr.path]
+        assert bool(calls) is tried, name

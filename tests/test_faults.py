@@ -481,6 +481,7 @@ class Injecting(Backend):
         self.inner.setup(qp)
         self.name = f"injecting:{self.inner.name}"
         self.supports_time_limit = self.inner.supports_time_limit
+        self.exact_duals = self.inner.exact_duals  # as the real solver (the certificate)
         self.pending: str | None = None
         self.injected: list[Status] = []
         self.calls = 0

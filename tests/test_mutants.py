@@ -40,7 +40,7 @@ PAPER = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
 
 # -- the mutants ------------------------------------------------------------------------
 def _no_verification(mp: pytest.MonkeyPatch) -> None:
-    def accept(self, x, g, l, u, duals=None):  # noqa: E741
+    def accept(self, x, g, l, u, duals=None, certify=True):  # noqa: E741
         return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
     mp.setattr(ActiveSetCheck, "refine", accept)
 
@@ -168,7 +168,7 @@ DETECTORS: dict[str, Callable[[pytest.MonkeyPatch], None]] = {
             "incremental", test_step_core.ROUTE_LIMITS)),
     "certificate": lambda mp: (
         test_certificate.test_a_wrong_certificate_is_refused_and_the_general_way_decides(
-            "wrong sign", np.array([0.5, 0.5]), np.array([-1.5]))),
+            "a multiplier on a row off its bound", np.array([0.4, 0.4]), np.array([1.6]))),
     "soak (60 000 steps)": _soak,
 }
 

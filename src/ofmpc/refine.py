@@ -4,9 +4,10 @@ A solver's status is not proof (``shared/SOLVERS.md``): OSQP's first moves were 
 1e-4 off the optimum along flat directions while it reported "solved", SCS through
 qpsolvers 1e-1.  A plan is therefore accepted only after this check:
 
-0. where the solver gave multipliers, its point and multipliers are first checked as a
-   certificate at rounding level (:mod:`ofmpc._certificate`); a point that passes (an
-   active-set solver's, DAQP's) is accepted as it is, any other goes on to 1;
+0. an active-set solver's point and multipliers (``certify``: the backend's
+   ``exact_duals``) are first checked as a certificate at rounding level
+   (:mod:`ofmpc._certificate`); a point that passes is accepted as it is, any other goes
+   on to 1;
 1. the rows the solver's point meets within ``active_tol`` (relative to
    ``max(1, |bound|)``) form a guess of the active set ``A``;
 2. the equality-constrained problem on ``A`` is solved exactly (:mod:`ofmpc._eqsolve`,
@@ -144,13 +145,15 @@ class ActiveSetCheck:
         return np.concatenate([self._lb, l]), np.concatenate([self._ub, u])
 
     def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray,
-               duals: tuple[Any, Any] | None = None) -> Verdict:
+               duals: tuple[Any, Any] | None = None, certify: bool = True) -> Verdict:
         """Refine the solver's point ``x`` on its active set and verify the KKT conditions.
 
         ``duals``: the solver's multipliers ``(y_box, y_rows)`` of the bounds and the rows
         (the convention of :mod:`ofmpc.solvers.kkt`), when it gave them: where the search
         from the active set read from ``x`` fails, the one their signs show is tried too
-        (a point a little off the optimum misreads rows near their bounds).
+        (a point a little off the optimum misreads rows near their bounds); first, with
+        ``certify``, they are checked as a certificate (:mod:`ofmpc._certificate`; the
+        controller passes its backend's :attr:`~ofmpc.solvers.Backend.exact_duals`).
 
         The equality-constrained optimum on an active set is an affine map of ``(g, d)``
         (``d`` the active bounds); the map of each active set met is computed once and
@@ -164,7 +167,7 @@ class ActiveSetCheck:
             gap = (sb.reshape(2, -1) - self._sgn * self.rows.dot(x)).reshape(-1)
         else:
             gap = sb - self._Rs.dot(x)
-        if duals is not None and self.use_certificates:
+        if certify and duals is not None and self.use_certificates:
             verdict = certified(self, x, g, E, gap, duals)
             if verdict is not None:
                 return verdict

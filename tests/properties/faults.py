@@ -82,6 +82,9 @@ class _Wrapper(Backend):
         super().__init__(**options)
         self.inner = get_backend(self.options["inner"])
         self.supports_warm_start = self.inner.supports_warm_start  # type: ignore[misc]
+        # the inner solver's claim: its multipliers, of the faulty QP, are then tried as a
+        # certificate of the controller's QP, which must refuse them
+        self.exact_duals = self.inner.exact_duals  # type: ignore[misc]
 
 
 class DropsRows(_Wrapper):

@@ -94,6 +94,11 @@ class Backend(ABC):
     handles_constraints: ClassVar[bool] = True
     #: The backend takes a singular (positive semidefinite) ``H``.
     accepts_semidefinite: ClassVar[bool] = True
+    #: The solver ends on an active set and returns its multipliers to rounding (an
+    #: active-set method: DAQP), so the controller's check tries them first as a
+    #: certificate (:mod:`ofmpc._certificate`); interior-point and first-order points
+    #: never pass it, and the attempt would only cost them about ten numpy calls a step.
+    exact_duals: ClassVar[bool] = False
     #: The layer checks every OPTIMAL answer's residuals against :data:`.kkt.ACCURACY`
     #: and turns a failing one into INACCURATE (x and duals kept); ``verify=`` at
     #: construction overrides it.  The check costs ~20 us a solve (25 numpy calls), so it

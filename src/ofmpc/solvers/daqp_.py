@@ -85,6 +85,7 @@ class DAQPBackend(Backend):
 
     name = "daqp"
     supports_warm_start = False  # the model hot-starts from its previous working set
+    exact_duals = True  # a dual active-set method: its working set's multipliers
     updates_in_place = True
     supports_time_limit = True
     handles_constraints = True

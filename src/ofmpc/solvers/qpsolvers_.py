@@ -80,6 +80,10 @@ SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
     "scs": {"eps_abs": 1e-9, "eps_rel": 0.0},
 }
 
+#: Active-set solvers: they end on a working set and return its multipliers to rounding
+#: (:attr:`Backend.exact_duals`: the controller's check tries them as a certificate).
+ACTIVE_SET = frozenset({"daqp", "quadprog", "qpoases"})
+
 #: Solvers left out of comparisons by default, with the reason.
 LOW_ACCURACY: dict[str, str] = {}
 
@@ -111,6 +115,7 @@ class QPSolversBackend(Backend):
             )
         super().__init__(verify=verify)  # no named options to validate: all go through
         self.solver = solver
+        self.exact_duals = solver in ACTIVE_SET  # type: ignore[misc]
         timed = TIME_OPTION.get(solver)
         defaults = {timed: DEFAULT_TIME_LIMIT} if timed else {}
         self.options = {"verbose": False, **defaults, **SOLVER_DEFAULTS.get(solver, {}),
