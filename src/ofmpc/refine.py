@@ -66,10 +66,11 @@ from ._eqsolve import on_active_set, signed_multipliers, stationarity
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
-#: Factors of ``active_tol`` of the wider active-set guesses tried when the first fails
-#: (a solver's point off its active rows by more than ``active_tol``; each guess is
-#: verified as the first).
-_LOOSER = (1e2, 1e4)
+#: Factors of ``active_tol`` of the other active-set guesses tried when the first fails,
+#: each verified as the first: a narrower one (an interior point's row 6.7e-7 from its
+#: bound, inactive at the optimum, read as active: qpsolvers:clarabel fell back where
+#: DAQP solved), then wider ones (a solver's point off its active rows by more).
+_LOOSER = (1e-2, 1e2, 1e4)
 
 #: Largest ``C`` (entries, box rows included) whose products read it stacked as ``[C; -C]``.
 _STACK_MAX = 4096
@@ -212,7 +213,7 @@ class ActiveSetCheck:
                 found, _, _ = self._search(side_d, t, x, g, lo, hi, slo, shi, gscale)
                 if found is not None:
                     return found
-        for looser in _LOOSER:  # a point farther off its rows than active_tol: wider guesses
+        for looser in _LOOSER:  # narrower and wider guesses (_LOOSER)
             wide = (gap < thr * looser).reshape(2, nr)
             side_w = np.where(equal, 2, np.where(wide[0], 1, np.where(wide[1], -1, 0)))
             if (side_w == guess).all():

@@ -174,8 +174,8 @@ def test_the_harness_objective_is_the_controllers(s, backend):
 # while other rows land on their limits (degenerate active sets, as the measured-
 # disturbance cases of test_disturbance_invariants.py): OSQP's plan passes the KKT check
 # with its tracking objective 4.9e-10 above DAQP's (tolerance 1e-10); qpsolvers:clarabel's
-# point gets no verified optimum after 4 active-set corrections (dual 9.5e5) and falls
-# back where DAQP solves.  Kept until the check resolves such sets.
+# point got no verified optimum after 4 active-set corrections (dual 9.5e5) and fell
+# back where DAQP solves.  Both are fixed; kept as regression tests.
 _A = [[[-0.00030049244981764333, 0.0], [0.0, 0.0]], [[0.0044034503797551975, 0.0], [0.0, 0.0]]]
 _DEGENERATE = {
     "osqp": ([0.6896491410389782, 0.27136366366068765, -0.25410038176340694,
@@ -196,10 +196,10 @@ _DEGENERATE = {
     # wider guesses (ofmpc.refine); osqp's plan had been accepted 4.9e-10 above DAQP's
     # objective (the agreement allows 1e-10)
     "osqp",
-    pytest.param("qpsolvers:clarabel", marks=pytest.mark.xfail(
-        strict=True, raises=AssertionError, reason=(
-            "degenerate soft-limit active sets: qpsolvers:clarabel falls back (no verified "
-            "optimum after 4 corrections)")))])
+    # fixed (a strict xfail until then): qpsolvers:clarabel fell back, its interior point
+    # reading a row 1e-7..1e-6 from its bound as active; the check now also tries a
+    # narrower guess (ofmpc.refine._LOOSER)
+    "qpsolvers:clarabel"])
 def test_backends_agree_on_degenerate_soft_limits(backend):
     from ofmpc import ARXModel, Limits
     from ofmpc.testing._cases import Scenario, Tuning
@@ -216,3 +216,29 @@ def test_backends_agree_on_degenerate_soft_limits(backend):
                  output_disturbance=np.zeros((40, 2)), limits=Limits(**lim))
     inv.assert_backends_agree(s.mpc(), ["daqp", backend], s.plant, 40,
                               allow_fallback=FALLS_BACK, **s.signals)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "qpsolvers:clarabel, warm-started: its interior point 1e-7 from two nearly parallel "
+    "soft rows (one active at the optimum, the other 7.4e-8 from its bound) leads the "
+    "check's search astray (primal 0.87 after 4 corrections) and step 20 falls back; the "
+    "narrower guess fixed step 18 of the same loop; found by the dev profile"))
+def test_qpsolvers_clarabel_warm_started_near_two_parallel_soft_rows():
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    if "qpsolvers:clarabel" not in QP_SOLVERS:
+        pytest.skip("qpsolvers:clarabel is not installed")
+    model = ARXModel(A=[[[-0.5, 0.0], [0.0, 0.0]]],
+                     B=[[[0.22360679774997894, -0.11180339887498948],
+                         [0.22360679774997896, 0.4472135954999579]]], dt=0.1)
+    k = np.arange(40)[:, None]
+    s = Scenario(
+        model=model, plant=model, tuning=Tuning(N=2, Nu=1, No=0, Qy=1.0, Qu=1.0), steps=40,
+        reference=np.where(k >= 1, [0.0, 1.0], 0.0), input_disturbance=np.zeros((40, 2)),
+        output_disturbance=np.zeros((40, 2)),
+        limits=Limits(du_min=-1.0, du_max=0.0625, u_min=-1.0,
+                      u_max=[1.8944271909999162, 2.7888543819998315], y_min=-0.5,
+                      y_max=[0.125, 1.125]))
+    inv.assert_warm_start_invariant(s.mpc(solver="qpsolvers:clarabel"), s.plant, 40,
+                                    **s.signals)
