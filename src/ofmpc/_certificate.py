@@ -34,7 +34,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._activeset import _MAX, ROUNDING, Verdict, _Map
+from ._activeset import ROUNDING, Verdict, _Map
+from ._eqsolve import stationarity
 
 if TYPE_CHECKING:
     from .refine import ActiveSetCheck
@@ -47,8 +48,8 @@ __all__ = ["ROUNDING", "certified", "certifier"]
 _STACK_MAX = 4096
 
 
-def certifier(H: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-    """The certificate's product matrix for ``H`` and the check's rows ``R``, and ``|.|`` of it.
+def certifier(H: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The certificate's product matrix for ``H`` and the check's rows ``R``.
 
     ``[[H, R^T], [0, I], [0, -I]]`` (``stacked``: ``M [x; y] = [H x + R^T y; y; -y]``) when
     small, else ``[H, R^T]``.
@@ -57,10 +58,10 @@ def certifier(H: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     top = np.ascontiguousarray(np.hstack([H, rows.T]))
     stacked = (nz + 2 * nr) * (nz + nr) <= _STACK_MAX
     if not stacked:
-        return top, np.abs(top), False
+        return top, False
     eye = np.eye(nr)
     low = np.hstack([np.zeros((2 * nr, nz)), np.vstack([eye, -eye])])
-    return np.ascontiguousarray(np.vstack([top, low])), np.abs(top), True
+    return np.ascontiguousarray(np.vstack([top, low])), True
 
 
 def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray,
@@ -80,7 +81,7 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
     if gap.size and not gap[gap.argmin()] >= -tol and not _Map._primal(E, gap) <= tol:
         return None  # (NaN fails)
     xy = np.concatenate((x, y_box, y_rows) if nb == nz else (x, y_box.take(check._box), y_rows))
-    M, absM, stacked = check._cert
+    M, stacked = check._cert
     out = M.dot(xy)
     if stacked:  # out = [H x + R^T y; y; -y]
         y2 = out[nz:]
@@ -95,25 +96,24 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
             return None
     grad = out[:nz]
     grad += g
-    if not grad.dot(grad) <= tol * tol and not _stationarity(absM, g, xy, grad) <= tol:
+    if not grad.dot(grad) <= tol * tol and not _stationarity(check, x, g, xy) <= tol:
         return None
-    return Verdict._lazy(x.copy(), None, None, (_residuals, check, E, gap, grad, xy))
+    return Verdict._lazy(x.copy(), None, None, (_residuals, check, E, gap, xy))
 
 
-def _stationarity(absM: np.ndarray, g: np.ndarray, xy: np.ndarray, grad: np.ndarray) -> float:
-    """``max_i |grad_i| / max(1, |g_i| + (|H| |x| + |R^T| |y|)_i)`` (inf when not finite).
+def _stationarity(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray,
+                  xy: np.ndarray) -> float:
+    """:func:`ofmpc._eqsolve.stationarity` of ``x`` with the multipliers ``y`` of ``xy``.
 
-    Each equation judged by the size of its own terms: its rounding level.
+    ``xy = [x; y]``; the active rows are those where ``y != 0``.
     """
-    if not np.isfinite(grad).all():
-        return float("inf")
-    scale = np.abs(g) + absM.dot(np.abs(xy))[: g.size]
-    np.maximum(scale, 1.0, out=scale)
-    return float(_MAX(np.abs(grad) / scale, initial=0.0))
+    y = xy[x.size :]
+    A = np.flatnonzero(y)
+    return stationarity(check._terms, x, g, A, y[A])
 
 
 def _residuals(f: tuple[Any, ...], check: ActiveSetCheck, E: np.ndarray, gap: np.ndarray,
-               grad: np.ndarray, xy: np.ndarray) -> tuple[Any, ...]:
+               xy: np.ndarray) -> tuple[Any, ...]:
     """The fields ``f`` of a certified :class:`Verdict` with its residuals filled in.
 
     The active rows are those with a nonzero multiplier (the solver's working set); the
@@ -126,5 +126,5 @@ def _residuals(f: tuple[Any, ...], check: ActiveSetCheck, E: np.ndarray, gap: np
     rows = A - check.nb
     rows.flags.writeable = False
     return (f[0], f[1], f[2], max(_Map._primal(E, gap), 0.0), 0.0,
-            _stationarity(check._cert[1], E[:nz], xy, grad), f[6], int(A.size), 0.0,
+            _stationarity(check, xy[:nz], E[:nz], xy), f[6], int(A.size), 0.0,
             rows, y[A])

@@ -20,6 +20,9 @@ from ._activeset import _MAX
 
 __all__ = ["on_active_set", "signed_multipliers", "stationarity"]
 
+#: ``(H, |H|, R, |R|)``: the QP's Hessian and the check's rows, with their magnitudes.
+Terms = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 
 def on_active_set(L: np.ndarray, W: np.ndarray, rows: np.ndarray, t: np.ndarray,
                   A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
@@ -103,13 +106,13 @@ def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.nd
     return lam
 
 
-def signed_multipliers(H: np.ndarray, absH: np.ndarray, rows: np.ndarray, tol: float,
-                       z: np.ndarray, g: np.ndarray, A: np.ndarray,
-                       sA: np.ndarray) -> np.ndarray | None:
+def signed_multipliers(terms: Terms, tol: float, z: np.ndarray, g: np.ndarray,
+                       A: np.ndarray, sA: np.ndarray) -> np.ndarray | None:
     """Multipliers of the right signs on the rows ``A`` that make ``z`` stationary (NNLS).
 
-    None when none does to ``tol`` (:func:`stationarity`); ``absH = |H|``.
+    None when none does to ``tol`` (:func:`stationarity`; ``terms = (H, |H|, R, |R|)``).
     """
+    H, _, rows, _ = terms
     cols = rows[A].T * np.where(sA == -1, -1.0, 1.0)
     free = np.nonzero(sA == 2)[0]
     M = np.hstack([cols, -cols[:, free]]) if free.size else cols
@@ -118,22 +121,23 @@ def signed_multipliers(H: np.ndarray, absH: np.ndarray, rows: np.ndarray, tol: f
     lam = mu[: A.size] * np.where(sA == -1, -1.0, 1.0)
     if free.size:
         lam[free] -= mu[A.size :]
-    return lam if stationarity(H, absH, rows, z, g, A, lam) <= tol else None
+    return lam if stationarity(terms, z, g, A, lam) <= tol else None
 
 
-def stationarity(H: np.ndarray, absH: np.ndarray, rows: np.ndarray, z: np.ndarray,
-                 g: np.ndarray, A: np.ndarray, lam: np.ndarray) -> float:
+def stationarity(terms: Terms, z: np.ndarray, g: np.ndarray, A: np.ndarray,
+                 lam: np.ndarray) -> float:
     """``max_i |H z + g + C_A^T lam|_i / max(1, |g_i| + (|H| |z| + |C_A^T| |lam|)_i)``.
 
     Each equation by the size of its own terms (inf when not finite).  A scale common to
     all, such as ``max |g|``, is set by the largest terms (the soft limits' weights, 5e3)
     and passed residuals of 5e-6 in the equations of the moves, whose terms are of order
-    1e-4: plans 3e-5 off in a flat direction.
+    1e-4: plans 3e-5 off in a flat direction.  ``terms = (H, |H|, R, |R|)``, the check's
+    (built at set-up).
     """
-    RA = rows[A]
-    grad = H @ z + g + RA.T @ lam
+    H, absH, rows, absR = terms
+    grad = H @ z + g + rows[A].T @ lam
     if not np.isfinite(grad).all():
         return float("inf")
-    scale = np.abs(g) + absH @ np.abs(z) + np.abs(RA).T @ np.abs(lam)
+    scale = np.abs(g) + absH @ np.abs(z) + absR[A].T @ np.abs(lam)
     np.maximum(scale, 1.0, out=scale)
     return float(_MAX(np.abs(grad) / scale, initial=0.0))

@@ -75,7 +75,7 @@ class QPSteps:
         """The plan of a step whose unconstrained plan misses a limit (module docstring)."""
         P = self.problem
         if P.lims is not None:  # few inputs: the bounds on floats; arrays only to recover
-            each = map(bounds1, u_prev.tolist(), *zip(*P.lims, strict=True))
+            each = (bounds1(up, *q) for up, q in zip(u_prev.tolist(), P.lims, strict=True))
             if all(lo <= hi for lo, hi in each):
                 return self._qp(dn, hn, w, u_prev, None, None, time_limit, t0, None)
         lo, hi = P.first_move_bounds(u_prev)

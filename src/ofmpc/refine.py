@@ -136,7 +136,8 @@ class ActiveSetCheck:
         self._RT = np.ascontiguousarray(self.rows.T)
         self._nz_range = np.arange(nz)
         self._cert = certifier(H, self.rows)
-        self._absH = np.abs(H)
+        # (H, |H|, R, |R|): the stationarity residual and its per-equation scale
+        self._terms = (H, np.abs(H), self.rows, np.abs(self.rows))
         self._maps: dict[bytes, _Map | None] = {}
         self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
@@ -222,7 +223,7 @@ class ActiveSetCheck:
             found, _, _ = self._search(side_w.copy(), t, x, g, lo, hi, slo, shi, gscale)
             if found is not None:
                 return found
-        direct = self._verify_point(x, g, lo, hi, slo, shi, gscale)
+        direct = self._verify_point(x, g, lo, hi, slo, shi)
         if direct is not None:  # the solver's own point, proved optimal as it is
             return direct
         primal, dual, stat = last
@@ -306,10 +307,10 @@ class ActiveSetCheck:
             if primal <= self.tol and dual > strict:
                 # a degenerate active set (dependent rows) has many multipliers: look
                 # for one of the right signs at this z before giving a row up
-                lam_nn = signed_multipliers(self.H, self._absH, self.rows, self.tol, z, g, A, sA)
+                lam_nn = signed_multipliers(self._terms, self.tol, z, g, A, sA)
                 if lam_nn is not None:
                     lam, dual = lam_nn, 0.0
-            stat = stationarity(self.H, self._absH, self.rows, z, g, A, lam)
+            stat = stationarity(self._terms, z, g, A, lam)
             last = (primal, dual, stat)
             if primal <= self.tol and dual <= self.tol:
                 if stat > self.tol:
@@ -356,7 +357,7 @@ class ActiveSetCheck:
         return made
 
     def _verify_point(self, x: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                      slo: np.ndarray, shi: np.ndarray, gscale: float) -> Verdict | None:
+                      slo: np.ndarray, shi: np.ndarray) -> Verdict | None:
         """The solver's point itself, when it satisfies the KKT conditions to ``tol``.
 
         The multipliers of the right signs come from NNLS on its active rows.  The last
@@ -372,11 +373,11 @@ class ActiveSetCheck:
         at_lo = r - lo <= self.active_tol * slo
         side = np.where(lo == hi, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
         A = np.nonzero(side)[0]
-        lam = (signed_multipliers(self.H, self._absH, self.rows, self.tol, x, g, A, side[A])
+        lam = (signed_multipliers(self._terms, self.tol, x, g, A, side[A])
                if A.size else np.zeros(0))
         if lam is None:
             return None
-        stat = stationarity(self.H, self._absH, self.rows, x, g, A, lam)
+        stat = stationarity(self._terms, x, g, A, lam)
         if stat > self.tol:
             return None
         # complementarity: a row with a multiplier is on its bound within tol (without
