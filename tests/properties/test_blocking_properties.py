@@ -16,7 +16,16 @@ from ofmpc.testing import invariants as inv
 from ofmpc.testing import strategies as sts
 from ofmpc.testing._runs import rebuild
 
-from .conftest import FALLS_BACK, NATIVE_QP, QP_SOLVERS, WARM_STARTED, examples, needs_qp, solver
+from .conftest import (
+    FALLS_BACK,
+    NATIVE_QP,
+    QP_SOLVERS,
+    WARM_STARTED,
+    examples,
+    needs_qp,
+    offset_free_with_limits,
+    solver,
+)
 
 native = st.sampled_from(NATIVE_QP or ["none"])
 ALL_LIMITS = ("du", "u", "y")
@@ -93,7 +102,7 @@ def test_limits_hold_positional_with_move_blocking(s, backend):
 @examples(10)
 @given(sts.scenarios(limits=("du", "u"), settle=0.2, blocked=True), native)
 def test_offset_free_with_limits_and_move_blocking(s, backend):
-    inv.assert_offset_free(s.mpc(solver=solver(backend)), s.plant, **s.signals)
+    offset_free_with_limits(s.mpc(solver=solver(backend)), s.plant, **s.signals)
 
 
 @needs_qp
@@ -174,11 +183,11 @@ def test_backends_agree_on_a_flat_blocked_horizon():
                               allow_fallback=FALLS_BACK, **s.signals)
 
 
-# Found by the dev profile (and there on the tree before this session's step changes too):
-# over-actuated 2 x 3, N = 3, blocks (2, 1), u_0 resting on its upper limit.  The loop
-# settles, but slowly: |w - y| is still 2.1e-6 after 142 samples (bound 1e-6), with the
-# plans verified on every step.  Kept until the harness's settling budget accounts for the
-# slow mode an active limit leaves (or the controller converges faster there).
+# Found by the dev profile: over-actuated 2 x 3, N = 3, blocks (2, 1), u_0 resting on its
+# upper limit.  The loop settles, but slowly: |w - y| was still 2.1e-6 after the 142
+# samples the harness sized from the unconstrained loop (bound 1e-6), with the plans
+# verified on every step; the active limit leaves the slower rate of the law on that
+# active set.  A strict xfail until the harness measured the tail's rate and ran on for it.
 _Z = [[0.0, 0.0], [0.0, 0.0]]
 _B1 = [[0.13608276348795434, -0.22881973810254064, -0.08908708063747478],
        [0.06804138174397717, 0.14547859349066158, 0.0445435403187374]]
@@ -187,9 +196,6 @@ _B2 = [[0.13608276348795434, 0.05985539649227222, -0.08908708063747478],
 
 
 @needs_qp
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "over-actuated, blocked, a limit active: |w - y| 2.1e-6 after 142 samples (bound 1e-6), "
-    "a slow tail; found by the dev profile"))
 def test_offset_free_with_an_active_limit_and_blocks_settles_slowly():
     import numpy as np
 
@@ -202,4 +208,8 @@ def test_offset_free_with_an_active_limit_and_blocks_settles_slowly():
                  output_disturbance=np.zeros((80, 2)),
                  limits=Limits(du_min=-1.0, du_max=1.0, u_min=[-1.0, -1.0, -1.534522483824849],
                                u_max=[2.5744897427831788, 1.4343073414159542, 0.125]))
-    inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)
+    report = inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+    assert report.steps > 142 and "lengthened" in report.notes[0]
+    # the rate measured in the tail, not a longer run for every case: sized as before
+    with pytest.raises(AssertionError, match="offset-free tracking failed"):
+        inv.assert_offset_free(s.mpc(), s.plant, steps=142, **s.signals)

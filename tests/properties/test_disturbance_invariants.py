@@ -21,7 +21,16 @@ from ofmpc.testing import strategies as sts
 from ofmpc.testing._runs import rebuild, replay, run
 from ofmpc.testing.analysis import closed_loop_radius
 
-from .conftest import FALLS_BACK, NATIVE_QP, QP_SOLVERS, WARM_STARTED, examples, needs_qp, solver
+from .conftest import (
+    FALLS_BACK,
+    NATIVE_QP,
+    QP_SOLVERS,
+    WARM_STARTED,
+    examples,
+    needs_qp,
+    offset_free_with_limits,
+    solver,
+)
 
 native = st.sampled_from(NATIVE_QP or ["none"])
 ALL_LIMITS = ("du", "u", "y")
@@ -144,7 +153,7 @@ def test_limits_hold_positional_with_measured_disturbances(s, backend):
 @examples(6)
 @given(sts.scenarios(limits=("du", "u"), settle=0.2, **MEASURED), native)
 def test_offset_free_with_limits_and_measured_disturbances(s, backend):
-    inv.assert_offset_free(s.mpc(solver=solver(backend)), s.plant, **s.signals)
+    offset_free_with_limits(s.mpc(solver=solver(backend)), s.plant, **s.signals)
 
 
 @needs_qp
@@ -348,12 +357,13 @@ def test_a_point_off_its_active_rows_by_more_than_the_tolerance_is_verified():
     assert np.abs(verdict.z - z).max() <= 1e-9
 
 
-# Found by the dev profile (and there on the tree before this session's step changes too):
-# over-actuated 2 x 3, N = 12, Nu = 1, a measured disturbance stepping to 1 at k = 1; the
-# loop comes to rest with u_0 and u_2 on their lower limits and both outputs off target
-# (|w - y| = 1.55), every step a verified QP plan with du = 0.  The harness judged the
-# steady state allowed by the limits; a stuck constrained equilibrium of the one-move
-# horizon, or a steady-state test that misses the disturbance: not resolved.
+# Found by the dev profile: over-actuated 2 x 3, N = 12, Nu = 1, a measured disturbance
+# stepping to 1 at k = 1; the loop comes to rest with u_0 and u_2 on their lower limits and
+# both outputs off target (|w - y| = 1.55), every step a verified QP plan with du = 0.  Every
+# backend rests there (DAQP, Clarabel, OSQP, ProxSuite), the target is reachable at
+# u = [1.95, 0.59, 1.0], and N = 30 or Nu = 2 reach it: a constrained equilibrium of the
+# short horizon (the plan without limits would push u_0 and u_2 further down), which the
+# harness now proves and reports as StalledOnLimits (a strict xfail until then).
 _AV = [[[-1.953368632565967, 0.0], [0.0, 0.0]], [[1.2891843162829835, 0.0], [0.0, 0.0]],
        [[-0.28125, 0.0], [0.0, 0.0]]]
 _BV1 = [[-0.2577195024705511, -0.008955428486712349, -0.005484057555107546],
@@ -363,23 +373,81 @@ _BV2 = [[0.1511360983307394, -0.008955428486712349, -0.005484057555107546],
 _BVV = [[[-0.018188561239005512], [-0.3333333333333333]]] * 3
 
 
-@needs_qp
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "over-actuated, Nu = 1, a measured disturbance step: at rest with two inputs on their "
-    "limits and |w - y| = 1.55, every plan verified; found by the dev profile"))
-def test_offset_free_with_limits_and_a_measured_disturbance_on_two_limits():
+def _two_limits(N: int, Nu: int):
     from ofmpc import ARXModel, Limits
     from ofmpc.testing._cases import Scenario, Tuning
 
     model = ARXModel(A=_AV, B=[_BV1, _BV2, _BV2], Bv=_BVV)
     v = np.ones((80, 1))
     v[0] = 0.0
-    s = Scenario(model=model, plant=model, tuning=Tuning(N=12, Nu=1, No=0, Qy=1.0, Qu=1.0),
-                 steps=80, reference=np.zeros((80, 2)), input_disturbance=np.zeros((80, 3)),
-                 output_disturbance=np.zeros((80, 2)), measured_disturbance=v,
-                 limits=Limits(du_min=-1.0, du_max=1.0, u_min=[-1.0, -1.0, -1.603022689155527],
-                               u_max=[2.224744871391589, 1.3692744729379986, 1.0]))
-    inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)
+    return Scenario(model=model, plant=model, tuning=Tuning(N=N, Nu=Nu, No=0, Qy=1.0, Qu=1.0),
+                    steps=80, reference=np.zeros((80, 2)), input_disturbance=np.zeros((80, 3)),
+                    output_disturbance=np.zeros((80, 2)), measured_disturbance=v,
+                    limits=Limits(du_min=-1.0, du_max=1.0,
+                                  u_min=[-1.0, -1.0, -1.603022689155527],
+                                  u_max=[2.224744871391589, 1.3692744729379986, 1.0]))
+
+
+@needs_qp
+def test_a_one_move_horizon_rests_on_two_limits_off_its_target():
+    """The harness proves the constrained equilibrium (comment above) and says what holds
+    the loop; a longer horizon, or a second move, reaches the target."""
+    from ofmpc.testing import StalledOnLimits
+
+    s = _two_limits(12, 1)
+    with pytest.raises(StalledOnLimits, match=r"inputs \[0, 2\] on an amplitude limit") as exc:
+        inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+    np.testing.assert_allclose(exc.value.error, [1.5463105, 0.5519177], atol=1e-6)
+    assert exc.value.du_free[0] < -0.1 and exc.value.du_free[2] < -0.1  # down, into the limits
+    assert exc.value.checked_by
+    for N, Nu in ((30, 1), (12, 2)):
+        t = _two_limits(N, Nu)
+        inv.assert_offset_free(t.mpc(), t.plant, **t.signals)
+
+
+@needs_qp
+@pytest.mark.parametrize("fault", ["another optimum", "no free move", "a fallback"])
+def test_a_rest_off_target_is_a_failure_unless_proved_held_by_the_limits(monkeypatch, fault):
+    """The diagnosis asks each of its conditions: where the QP formed the long way has
+    another optimum (its reference moved), where the law without limits would not move,
+    or where a step of the tail is not a verified QP plan, the rest off target is an
+    ordinary failure, not StalledOnLimits."""
+    from ofmpc.testing import StalledOnLimits, _rest
+
+    if fault == "another optimum":
+        real = _rest.qp_vectors
+        monkeypatch.setattr(_rest, "qp_vectors", lambda P, h, w, u: real(P, h, w + 1.0, u))
+    elif fault == "no free move":
+        monkeypatch.setattr(_rest, "lstsq_plan", lambda P, h, w: np.zeros(P.nv))
+    else:
+        import dataclasses
+
+        from ofmpc.testing import _closed_loop
+
+        real_run = _closed_loop.run
+
+        def run(*a, **kw):
+            traj, recs = real_run(*a, **kw)
+            recs[-1] = dataclasses.replace(recs[-1], info=_Fallback(recs[-1].info))
+            return traj, recs
+
+        monkeypatch.setattr(_closed_loop, "run", run)
+    s = _two_limits(12, 1)
+    with pytest.raises(AssertionError, match="offset-free tracking failed") as exc:
+        inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
+    assert not isinstance(exc.value, StalledOnLimits)
+
+
+class _Fallback:
+    """A step record's info read as a fallback step's (the rest unchanged)."""
+
+    path = "fallback"
+
+    def __init__(self, info):
+        self._info = info
+
+    def __getattr__(self, name):
+        return getattr(self._info, name)
 
 
 def _clarabel_inside_a_rate_limit():

@@ -185,10 +185,11 @@ def test_warm_start_invariant_catches_a_backend_that_returns_the_warm_start():
 def test_offset_free_with_limits_catches_the_positional_form():
     lim = Limits(du_min=-0.3, du_max=0.3, u_min=-2.0, u_max=2.0)
     inv.assert_offset_free(MPC(MODEL, **TUNING, limits=lim, solver=QP), PLANT, **SIGNALS)
-    with pytest.raises(AssertionError, match="offset-free tracking failed"):
+    with pytest.raises(AssertionError, match="offset-free tracking failed") as exc:
         inv.assert_offset_free(
             MPC(MODEL, **TUNING, limits=lim, solver=QP, form="positional"), PLANT, **SIGNALS
         )
+    assert not isinstance(exc.value, ofmpc.testing.StalledOnLimits)  # a fault, not the limits
 
 
 def test_offset_free_refuses_limits_that_exclude_the_steady_state():

@@ -24,6 +24,7 @@ from .conftest import (
     WARM_STARTED,
     examples,
     needs_qp,
+    offset_free_with_limits,
     solver,
 )
 
@@ -86,9 +87,12 @@ def test_offset_free_whenever_the_limits_allow_the_steady_state(s, backend):
     """With a horizon that sees the step responses settle (to 20 %) and hard limits.  A
     shorter horizon can see an input act the wrong way and, with the other inputs
     saturated, lock the loop at an offset; soft output limits can lock it too (one slack
-    per channel over the horizon).  Both are in test_regressions.py."""
-    report = inv.assert_offset_free(s.mpc(solver=solver(backend)), s.plant, **s.signals)
-    event(f"fallback steps: {'some' if report.fallback_steps else 'none'}")
+    per channel over the horizon).  Both are in test_regressions.py; a horizon that sees
+    the responses settle can still be held so (test_disturbance_invariants.py), which the
+    harness proves (StalledOnLimits) and conftest.offset_free_with_limits counts."""
+    report = offset_free_with_limits(s.mpc(solver=solver(backend)), s.plant, **s.signals)
+    if report is not None:
+        event(f"fallback steps: {'some' if report.fallback_steps else 'none'}")
 
 
 @examples(8)

@@ -287,7 +287,9 @@ def test_a_horizon_shorter_than_an_inverse_response_can_lock_a_limited_loop():
     negative, so with the first input at u_max the controller drives the second to u_min
     and stops at y = 0.82 for w = 1, though u = [1.1987, -0.43] is within the limits.  With
     N = 3 (the settling horizon of this FIR, strategies.settling_horizon) it is offset-free.
-    A tuning hazard of finite horizons, not a fault of the code."""
+    A tuning hazard of finite horizons, not a fault of the code, which the harness proves
+    and names (StalledOnLimits)."""
+    from ofmpc.testing import StalledOnLimits
     from ofmpc.testing import invariants as inv
     from ofmpc.testing.strategies import settling_horizon
 
@@ -295,7 +297,7 @@ def test_a_horizon_shorter_than_an_inverse_response_can_lock_a_limited_loop():
     model = ofmpc.ARXModel(A=np.zeros((3, 1, 1)), B=[[[b1, b]] for b in b2], dt=0.1)
     limits = ofmpc.Limits(du_min=-1.0, du_max=1.0, u_min=-1.0, u_max=[1.198683298050514, 0.5662])
     short = ofmpc.MPC(model, N=2, Nu=1, Qu=1.0, limits=limits)
-    with pytest.raises(AssertionError, match="offset-free tracking failed"):
+    with pytest.raises(StalledOnLimits, match=r"inputs \[0, 1\] on an amplitude limit"):
         inv.assert_offset_free(short, model, reference=1.0)
     assert settling_horizon(model, 0.2) == 3
     inv.assert_offset_free(ofmpc.MPC(model, N=3, Nu=1, Qu=1.0, limits=limits), model, reference=1.0)

@@ -20,6 +20,7 @@ from ._report import BAD_PATHS as _BAD_PATHS
 from ._report import Report
 from ._report import fmt as _fmt
 from ._report import signals as _signals
+from ._rest import contraction, further_steps, stalled_on_limits
 from ._runs import StepRecord, run
 from .analysis import closed_loop_radius
 
@@ -164,13 +165,21 @@ def assert_offset_free(
     the plant's disturbance inputs, and ``v`` for a controller whose model has ``Bv``)
     must be constant over the tail as well; its steps count as changes of the signals.
 
+    With limits, a run the harness sized whose tail is still decaying (a limit active
+    leaves the loop the slower rate of the law on that active set) is lengthened by what
+    the rate measured in its tail needs, up to 8x in all (``Report.notes`` says so).
+
     Raises ``ValueError`` when the limits do not allow the steady state (no input within
     the amplitude limits reaches the reference, or the reference is outside the soft output
-    limits): offset-free tracking is then not claimed.
+    limits): offset-free tracking is then not claimed.  Raises
+    :class:`~ofmpc.testing.StalledOnLimits` (an ``AssertionError``) for a loop at rest
+    off its target that is proved held there by its limits, the horizon's own optimum (a
+    constrained equilibrium: a longer horizon removes it; ``ofmpc.testing._rest``).
     """
     plant = mpc.model if plant is None else plant
     tail = max(10, mpc.N) if tail is None else tail
     nd = _disturbance_channels(mpc, plant, measured_disturbance)
+    steps_given = steps
     if steps is None:
         start = max(
             _last_change(reference, mpc.ny),
@@ -179,6 +188,7 @@ def assert_offset_free(
             _last_change(measured_disturbance, nd),
         )
         steps = start + _settling_steps(mpc, plant) + tail
+    sized = steps if steps_given is None else 0  # the harness sized the run (may lengthen it)
     dt = float(mpc.model.dt)
     t_end = (steps - 1) * dt
     w = _final(reference, t_end, dt, mpc.ny)
@@ -197,7 +207,24 @@ def assert_offset_free(
     scale = max(1.0, float(np.max(np.abs(np.concatenate([w, d_in, d_out, v])))))
     e = traj.e[-tail:]
     worst = float(np.max(np.abs(e)))
+    notes: list[str] = []
+    for _ in range(3 if sized and mpc.limits is not None else 0):
+        if worst <= tol * scale:
+            break
+        # a slow tail (a limit active: the law on that active set sets the rate): run on
+        # for what the rate measured in the tail needs, up to 8x the sized run in all
+        more = further_steps(contraction(e), worst, tol * scale, 8 * sized - steps)
+        if not more:
+            break
+        steps += more
+        traj, recs = run(mpc, plant, steps, **sig)
+        e = traj.e[-tail:]
+        worst = float(np.max(np.abs(e)))
+        notes.append(f"run lengthened to {steps} samples: the tail decayed slowly")
     if not worst <= tol * scale:
+        stalled = stalled_on_limits(mpc, recs, traj, tail, scale)
+        if stalled is not None:
+            raise stalled
         k, c = np.unravel_index(int(np.argmax(np.abs(e))), e.shape)
         raise AssertionError(
             f"offset-free tracking failed ({mpc.form}, N={mpc.N}, Nu={mpc.Nu}, No={mpc.No}): "
@@ -213,6 +240,7 @@ def assert_offset_free(
         trajectory=traj,
         fallback_steps=sum(r.info.path in _BAD_PATHS for r in recs),
         max_plan_error=worst,
+        notes=notes,
     )
 
 
