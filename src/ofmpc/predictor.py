@@ -77,6 +77,7 @@ import numpy as np
 
 from . import blocking
 from . import disturbance as _dist
+from ._filtered import filtered_free_response
 from ._validation import MAX_ABS, positive_int
 from .exceptions import ConfigurationError, IllPosedProblemError
 from .models import ARXModel
@@ -148,7 +149,7 @@ class Predictor:
         # the plan's basis as per-sample inputs: moves at block starts / held amplitudes
         v_basis = blocking.expansion(self.blocks, nu, form).reshape(self.N, nu, p)
         with np.errstate(over="ignore", invalid="ignore"):  # checked just below
-            self.M = self._filtered_free_response() if m else self._propagate(
+            self.M = filtered_free_response(self) if m else self._propagate(
                 y_hist, u_hist, zero_v)
             self.G = self._propagate(y0, u0, v_basis)
         # NaN fails the comparison; beyond MAX_ABS the Hessian G^T G would overflow
@@ -351,40 +352,6 @@ class Predictor:
             y = y + acc
             out[j - 1] = y
         return out.reshape(N * self.ny, p)
-
-    def _filtered_free_response(self) -> np.ndarray:
-        """``M`` with a noise filter (see the module docstring).
-
-        Eq. (11)-(17) on the filtered past, future ``u`` held at ``u_{k-1}`` (``du = 0``),
-        then multiplied by ``T``.
-        """
-        n, N, ny, nu = self.n, self.N, self.ny, self.nu
-        t, m = self.T, self.T.size - 1
-        H = self.history_size
-        basis = np.eye(H)
-        y_hist, u_hist = self.split_history(basis)
-        raw = self.raw_size
-        yf_past = basis[raw : raw + self._p * ny].reshape(self._p, ny, H)
-        uf_past = basis[raw + self._p * ny :].reshape(self._q, nu, H)
-        yf = {-i: yf_past[i - 1] for i in range(1, self._p + 1)}  # time offset -> y^f
-        uf = {-i: uf_past[i - 2] for i in range(2, self._q + 2)}
-        yf[0] = y_hist[0] - sum(t[i] * yf[-i] for i in range(1, m + 1))
-        uf[-1] = u_hist[0] - sum(t[i] * uf[-1 - i] for i in range(1, m + 1))
-        for j in range(N):  # free response: u_{k+j} = u_{k-1}, filtered by 1/T
-            uf[j] = u_hist[0] - sum(t[i] * uf[j - i] for i in range(1, m + 1))
-        du = {j: uf[j] - uf[j - 1] for j in range(1 - n, N)}
-        dy = {j: yf[j] - yf[j - 1] for j in range(1 - n, 1)}
-        A, B = self.model.A, self.model.B
-        for j in range(1, N + 1):  # eq. (11), (15)-(17) in the filtered domain
-            acc = np.zeros((ny, H))
-            for i in range(1, n + 1):
-                acc += B[i - 1] @ du[j - i] - A[i - 1] @ dy[j - i]
-            dy[j] = acc
-            yf[j] = yf[j - 1] + acc
-        out = np.empty((N, ny, H))
-        for j in range(1, N + 1):
-            out[j - 1] = sum(t[i] * yf[j - i] for i in range(m + 1))
-        return out.reshape(N * ny, H)
 
     def _propagate_positional(self, y_hist, u_hist, v) -> np.ndarray:
         """Eq. (4) run forward: y_{k+j} = sum_i B_i u_{k+j-i} - A_i y_{k+j-i}."""
