@@ -4,21 +4,26 @@
 active set, ``min 1/2 z^T H z + g^T z`` with the rows of ``A`` on their bounds, by the
 range-space method with the factor ``H = L L^T`` the controller already has; dependent
 rows (a degenerate vertex) are solved on an independent subset.  Beside it, the check's
-multipliers of the right signs at a given point (NNLS) and its stationarity measure.
+multipliers of the right signs at a given point (NNLS), its stationarity measure, and the
+check of the solver's point as it is (its last resort).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
 import scipy.optimize
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 
-from ._activeset import _MAX
+from ._activeset import _MAX, Verdict
 
-__all__ = ["on_active_set", "signed_multipliers", "stationarity"]
+if TYPE_CHECKING:
+    from .refine import ActiveSetCheck
+
+__all__ = ["on_active_set", "signed_multipliers", "stationarity", "verify_point"]
 
 #: ``(H, |H|, R, |R|)``: the QP's Hessian and the check's rows, with their magnitudes.
 Terms = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -141,3 +146,37 @@ def stationarity(terms: Terms, z: np.ndarray, g: np.ndarray, A: np.ndarray,
     scale = np.abs(g) + absH @ np.abs(z) + absR[A].T @ np.abs(lam)
     np.maximum(scale, 1.0, out=scale)
     return float(_MAX(np.abs(grad) / scale, initial=0.0))
+
+
+def verify_point(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, slo: np.ndarray, shi: np.ndarray) -> Verdict | None:
+    """The solver's point itself, when it satisfies the KKT conditions to ``tol``.
+
+    The multipliers of the right signs come from NNLS on its active rows.  The last
+    resort for an ill-conditioned active set, whose refinement loses more than the
+    solver had.
+    """
+    r = check.rows @ x
+    primal = max(float(((r - hi) / shi).max(initial=0.0)),
+                 float(((lo - r) / slo).max(initial=0.0)), 0.0)
+    if primal > check.tol:
+        return None
+    at_hi = hi - r <= check.active_tol * shi
+    at_lo = r - lo <= check.active_tol * slo
+    side = np.where(lo == hi, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
+    A = np.nonzero(side)[0]
+    lam = (signed_multipliers(check._terms, check.tol, x, g, A, side[A])
+           if A.size else np.zeros(0))
+    if lam is None:
+        return None
+    stat = stationarity(check._terms, x, g, A, lam)
+    if stat > check.tol:
+        return None
+    # complementarity: a row with a multiplier is on its bound within tol (without
+    # it, qpsolvers:clarabel's point 2.3e-9 inside a rate limit, multiplier -0.18
+    # there, was accepted 5.8e-7 from the optimum, its objective 2.7e-9 above)
+    sA = side[A]
+    off = np.where(sA == -1, (r - lo)[A] / slo[A], (hi - r)[A] / shi[A])
+    if not (np.abs(np.where((lam != 0) & (sA != 2), off, 0.0)) <= check.tol).all():
+        return None
+    return Verdict(x.copy(), True, "", primal, 0.0, stat, -1, A.size, 0.0, A - check.nb, lam)

@@ -33,7 +33,13 @@ qpsolvers 1e-1.  A plan is therefore accepted only after this check:
 5. when 3-4 fail, the active set is corrected (violated rows enter; when none is, or when
    their entering would return to a set already tried, the row with the most
    wrong-signed multiplier leaves) and 2-4 are repeated, at most ``max_changes`` times;
-6. when no refinement passes (an ill-conditioned active set, whose equality-constrained
+6. when none of these guesses verifies (from an interior point a little off a degenerate
+   vertex the corrections can go astray) and the solver's point meets every row within
+   ``active_tol``, the check finds the active set itself: a dual active-set solve from
+   the unconstrained optimum (:mod:`ofmpc._dualqp`), whose set is verified by 2-5 as any
+   guess, and whose plan is accepted only within ``NEAR`` (1e-3, relative) of the
+   solver's point: the check refines a solver's answer, it does not replace a wrong one;
+7. when no refinement passes (an ill-conditioned active set, whose equality-constrained
    solve loses digits), the solver's point itself is checked: within ``tol`` of every
    row, with multipliers of the right signs (NNLS) that make it stationary to ``tol``,
    each row with a multiplier on its bound within ``tol``.
@@ -48,7 +54,7 @@ whose set has one costs about twenty numpy calls: one concatenated vector
 map's candidate ``[z; lambda]``, its rows ``C z`` (primal), the signs of ``lambda`` (dual)
 and ``H z + g + C_A^T lambda`` (stationarity), each first compared unscaled with ``tol``
 (every scale is at least 1, so passing that passes the test) and by the scaled test only
-when it does not pass.  The candidate failing any test goes the general way (2-6).  The
+when it does not pass.  The candidate failing any test goes the general way (2-7).  The
 residuals of the :class:`Verdict` of a mapped plan are computed when first read.
 """
 
@@ -62,7 +68,8 @@ from scipy.linalg.lapack import dtrtrs
 
 from ._activeset import _MAP_BUDGET, _MAX, _SEEN_MAX, ROUNDING, Verdict, _Map
 from ._certificate import certified, certifier
-from ._eqsolve import on_active_set, signed_multipliers, stationarity
+from ._dualqp import NEAR, dual_active_set
+from ._eqsolve import on_active_set, signed_multipliers, stationarity, verify_point
 
 __all__ = ["ActiveSetCheck", "Verdict"]
 
@@ -223,7 +230,14 @@ class ActiveSetCheck:
             found, _, _ = self._search(side_w.copy(), t, x, g, lo, hi, slo, shi, gscale)
             if found is not None:
                 return found
-        direct = self._verify_point(x, g, lo, hi, slo, shi)
+        # the check's own solve, for a point that meets every row (an answer a little off)
+        exact = (dual_active_set(self, t, equal, lo, hi, slo, shi)
+                 if _Map._primal(E, gap.reshape(-1)) <= self.active_tol else None)
+        if exact is not None:
+            found, _, _ = self._search(exact, t, x, g, lo, hi, slo, shi, gscale)
+            if found is not None and found.moved <= NEAR:
+                return found
+        direct = verify_point(self, x, g, lo, hi, slo, shi)
         if direct is not None:  # the solver's own point, proved optimal as it is
             return direct
         primal, dual, stat = last
@@ -355,39 +369,6 @@ class ActiveSetCheck:
         self._maps[key] = made
         self._map_bytes += 0 if made is None else made.nbytes
         return made
-
-    def _verify_point(self, x: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                      slo: np.ndarray, shi: np.ndarray) -> Verdict | None:
-        """The solver's point itself, when it satisfies the KKT conditions to ``tol``.
-
-        The multipliers of the right signs come from NNLS on its active rows.  The last
-        resort for an ill-conditioned active set, whose refinement loses more than the
-        solver had.
-        """
-        r = self.rows @ x
-        primal = max(float(((r - hi) / shi).max(initial=0.0)),
-                     float(((lo - r) / slo).max(initial=0.0)), 0.0)
-        if primal > self.tol:
-            return None
-        at_hi = hi - r <= self.active_tol * shi
-        at_lo = r - lo <= self.active_tol * slo
-        side = np.where(lo == hi, 2, np.where(at_hi, 1, np.where(at_lo, -1, 0)))
-        A = np.nonzero(side)[0]
-        lam = (signed_multipliers(self._terms, self.tol, x, g, A, side[A])
-               if A.size else np.zeros(0))
-        if lam is None:
-            return None
-        stat = stationarity(self._terms, x, g, A, lam)
-        if stat > self.tol:
-            return None
-        # complementarity: a row with a multiplier is on its bound within tol (without
-        # it, qpsolvers:clarabel's point 2.3e-9 inside a rate limit, multiplier -0.18
-        # there, was accepted 5.8e-7 from the optimum, its objective 2.7e-9 above)
-        sA = side[A]
-        off = np.where(sA == -1, (r - lo)[A] / slo[A], (hi - r)[A] / shi[A])
-        if not (np.abs(np.where((lam != 0) & (sA != 2), off, 0.0)) <= self.tol).all():
-            return None
-        return Verdict(x.copy(), True, "", primal, 0.0, stat, -1, A.size, 0.0, A - self.nb, lam)
 
     def _solve(self, t: np.ndarray, A: np.ndarray, sA: np.ndarray, lo: np.ndarray,
                hi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:

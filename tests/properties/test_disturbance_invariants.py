@@ -500,12 +500,11 @@ def test_a_point_inside_its_bound_with_a_multiplier_there_is_not_accepted():
         assert "no verified optimum" in mpc.last.raw_status
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "qpsolvers:clarabel at a degenerate soft-limit vertex: the search from its interior "
-    "point (rows within 1e-6 of two nearly parallel soft rows) finds no verified optimum "
-    "in 4 corrections and the step falls back where DAQP solves; found by the nightly "
-    "profile"))
 def test_qpsolvers_clarabel_agrees_inside_a_rate_limit():
+    """qpsolvers:clarabel at a degenerate soft-limit vertex: the search from its interior
+    point (rows within 1e-6 of two nearly parallel soft rows) found no verified optimum
+    in 4 corrections and the step fell back where DAQP solves (nightly profile; a strict
+    xfail until the check's own exact solve, ofmpc._dualqp)."""
     _needs_clarabel_via_qpsolvers()
     s = _clarabel_inside_a_rate_limit()
     inv.assert_backends_agree(s.mpc(), ["daqp", "qpsolvers:clarabel"], s.plant, 40,

@@ -222,27 +222,33 @@ def test_backends_agree_on_degenerate_soft_limits(backend):
                               allow_fallback=FALLS_BACK, **s.signals)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "qpsolvers:clarabel, warm-started: its interior point 1e-7 from two nearly parallel "
-    "soft rows (one active at the optimum, the other 7.4e-8 from its bound) leads the "
-    "check's search astray (primal 0.87 after 4 corrections) and step 20 falls back; the "
-    "narrower guess fixed step 18 of the same loop; found by the dev profile"))
-def test_qpsolvers_clarabel_warm_started_near_two_parallel_soft_rows():
+def _parallel_soft_rows():
+    """The scenario of the test below (None without qpsolvers:clarabel)."""
     from ofmpc import ARXModel, Limits
     from ofmpc.testing._cases import Scenario, Tuning
 
     if "qpsolvers:clarabel" not in QP_SOLVERS:
-        pytest.skip("qpsolvers:clarabel is not installed")
+        return None
     model = ARXModel(A=[[[-0.5, 0.0], [0.0, 0.0]]],
                      B=[[[0.22360679774997894, -0.11180339887498948],
                          [0.22360679774997896, 0.4472135954999579]]], dt=0.1)
     k = np.arange(40)[:, None]
-    s = Scenario(
+    return Scenario(
         model=model, plant=model, tuning=Tuning(N=2, Nu=1, No=0, Qy=1.0, Qu=1.0), steps=40,
         reference=np.where(k >= 1, [0.0, 1.0], 0.0), input_disturbance=np.zeros((40, 2)),
         output_disturbance=np.zeros((40, 2)),
         limits=Limits(du_min=-1.0, du_max=0.0625, u_min=-1.0,
                       u_max=[1.8944271909999162, 2.7888543819998315], y_min=-0.5,
                       y_max=[0.125, 1.125]))
+
+
+def test_qpsolvers_clarabel_warm_started_near_two_parallel_soft_rows():
+    """qpsolvers:clarabel, warm-started: its interior point 1e-7 from two nearly parallel
+    soft rows (one active at the optimum, the other 7.4e-8 from its bound) led the check's
+    search astray (primal 0.87 after 4 corrections) and step 20 fell back (dev profile; a
+    strict xfail until the check's own exact solve, ofmpc._dualqp)."""
+    s = _parallel_soft_rows()
+    if s is None:
+        pytest.skip("qpsolvers:clarabel is not installed")
     inv.assert_warm_start_invariant(s.mpc(solver="qpsolvers:clarabel"), s.plant, 40,
                                     **s.signals)
