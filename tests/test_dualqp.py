@@ -184,3 +184,48 @@ def test_rows_that_cannot_all_hold_give_no_set():
     side, _ = _exact(check, np.zeros(1), l, u)
     assert side is None
     assert not check.refine(np.zeros(1), np.zeros(1), l, u).ok
+
+
+def test_the_exact_solve_stops_at_the_step_s_deadline():
+    """Each iteration costs an equality-constrained solve: past the step's time budget
+    (``deadline``, passed down from the ladder) it gives up, and the check says no."""
+    import time
+
+    H, C, lb, ub, l, u, g = _random_qp(0, 10, 40)  # noqa: E741
+    check = ActiveSetCheck(H, C, lb, ub, np.linalg.cholesky(H))
+    lo, hi = check.bounds(l, u)
+    slo, shi = (np.minimum(np.maximum(np.abs(b), 1.0), 1e300) for b in (lo, hi))
+    t = scipy.linalg.solve_triangular(check.L, 10.0 * g, lower=True)
+    args = (check, t, lo == hi, lo, hi, slo, shi)
+    assert dual_active_set(*args) is not None
+    assert dual_active_set(*args, deadline=time.perf_counter() - 1.0) is None
+
+
+@pytest.mark.skipif("osqp" not in __import__("ofmpc").available_backends(),
+                    reason="needs osqp")
+@pytest.mark.parametrize("time_limit", [None, 0.5])
+def test_the_ladder_hands_the_check_the_step_s_deadline(monkeypatch, paper_model,
+                                                        time_limit):
+    """With a step budget the check gets its end (``t0 + time_limit``); without, none."""
+    import time
+
+    import ofmpc
+
+    seen = []
+    real = ActiveSetCheck.refine
+
+    def refine(self, *a):
+        seen.append(a[-1])
+        return real(self, *a)
+
+    monkeypatch.setattr(ActiveSetCheck, "refine", refine)
+    mpc = ofmpc.MPC(paper_model, N=10, solver="osqp", fast_path=False,
+                    limits=ofmpc.Limits(du_min=-0.05, du_max=0.05, u_min=-1.0, u_max=1.0),
+                    time_limit=time_limit)
+    t0 = time.perf_counter()
+    mpc.step(0.0, 1.0)
+    assert mpc.last.path == "qp" and len(seen) == 1
+    if time_limit is None:
+        assert seen[0] is None
+    else:
+        assert t0 < seen[0] <= time.perf_counter() + time_limit

@@ -27,6 +27,7 @@ step, so no set recurs but through degeneracy, which the iteration cap stops.
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,7 +35,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .refine import ActiveSetCheck
 
-__all__ = ["NEAR", "dual_active_set"]
+__all__ = ["NEAR", "dual_active_set", "iteration_cap"]
 
 #: How far (relative, max norm) from the solver's point the plan of this solve may be to
 #: be accepted: the check pins the active set of an answer a little off (1e-7 there),
@@ -43,19 +44,33 @@ __all__ = ["NEAR", "dual_active_set"]
 NEAR = 1e-3
 
 
+def iteration_cap(nz: int) -> int:
+    """Iterations of :func:`dual_active_set` for ``nz`` unknowns.
+
+    Each adds or drops one row, and an optimum has at most ``nz`` independent active rows.
+    """
+    return 3 * nz + 10
+
+
 def dual_active_set(check: ActiveSetCheck, t: np.ndarray, equal: np.ndarray,
-                    lo: np.ndarray, hi: np.ndarray, slo: np.ndarray,
-                    shi: np.ndarray) -> np.ndarray | None:
+                    lo: np.ndarray, hi: np.ndarray, slo: np.ndarray, shi: np.ndarray,
+                    deadline: float | None = None) -> np.ndarray | None:
     """The sides (+1 upper, -1 lower, 2 equality, 0 inactive) of the optimum's rows, or None.
 
     ``t = L^{-1} g``; ``equal``: the rows with equal bounds; ``lo``, ``hi`` the rows'
-    bounds and ``slo``, ``shi`` their scales ``max(1, |bound|)`` (the check's).
+    bounds and ``slo``, ``shi`` their scales ``max(1, |bound|)`` (the check's).  None
+    also after :func:`iteration_cap` ``(nz)`` iterations or past ``deadline``
+    (``time.perf_counter()`` seconds): each costs an equality-constrained solve (60 us
+    with 10 rows active, about 1 ms with 90), so the whole is milliseconds, not the
+    microseconds of a step: the step's time budget bounds it.
     """
     rows, tol = check.rows, check.tol
     nr = rows.shape[0]
     side = np.where(equal, 2, 0)
     mu = np.zeros(nr)  # the dual iterate: signed multipliers, >= 0 on inequality rows
-    for _ in range(4 * (nr + rows.shape[1]) + 10):
+    for _ in range(iteration_cap(rows.shape[1])):
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
         A = np.flatnonzero(side)
         sA = side[A]
         z, lam = check._solve(t, A, sA, lo, hi)

@@ -120,7 +120,8 @@ class QPSteps:
                     verdict, status, why, iterations, seconds, x = _verify(rung, res, certify)
                 else:  # the reserve for the check: a running mean of its cost, doubled
                     t_check = time.perf_counter()
-                    verdict, status, why, iterations, seconds, x = _verify(rung, res, certify)
+                    verdict, status, why, iterations, seconds, x = _verify(
+                        rung, res, certify, t0 + time_limit)
                     self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
                 solve_time += seconds
                 if verdict is None:
@@ -202,14 +203,17 @@ class QPSteps:
         return Outcome(z, sol, "recovery", "", P, "", None, 0.0)
 
 
-def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool) -> tuple[Any, ...]:
+def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool,
+            deadline: float | None = None) -> tuple[Any, ...]:
     """Judge the solver's answer ``res``: ``(verdict, status, text, iterations, seconds, x)``.
 
     ``res``: a :class:`Solution`, or the tuple of a finite OPTIMAL / INACCURATE point
     (:meth:`Backend.solve_lean`).  The verdict when the solver's point (or, stopped at its
     iteration limit, its last iterate) proves optimal, else None with the status to
     report and why; ``x`` is the point judged (the rejected point of a failure).
-    ``certify``: the solver's multipliers are tried as a certificate first.
+    ``certify``: the solver's multipliers are tried as a certificate first; ``deadline``
+    (``perf_counter`` seconds): the end of the step's time budget, which the check's own
+    solve does not run past.
     """
     if type(res) is tuple:
         x, _, raw, iterations, seconds, y_box, y_rows = res
@@ -229,7 +233,7 @@ def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool) -> tuple
                     iterations, seconds, x)
         y_box, y_rows = sol.y_box, sol.y_rows
     ws = rung.workspace
-    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (y_box, y_rows), certify)
+    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (y_box, y_rows), certify, deadline)
     if not verdict.ok:
         return (None, status, f"{raw}; optimality check: {verdict.reason}", iterations,
                 seconds, x)

@@ -154,7 +154,8 @@ class ActiveSetCheck:
         return np.concatenate([self._lb, l]), np.concatenate([self._ub, u])
 
     def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray,
-               duals: tuple[Any, Any] | None = None, certify: bool = True) -> Verdict:
+               duals: tuple[Any, Any] | None = None, certify: bool = True,
+               deadline: float | None = None) -> Verdict:
         """Refine the solver's point ``x`` on its active set and verify the KKT conditions.
 
         ``duals``: the solver's multipliers ``(y_box, y_rows)`` of the bounds and the rows
@@ -163,6 +164,8 @@ class ActiveSetCheck:
         (a point a little off the optimum misreads rows near their bounds); first, with
         ``certify``, they are checked as a certificate (:mod:`ofmpc._certificate`; the
         controller passes its backend's :attr:`~ofmpc.solvers.Backend.exact_duals`).
+        ``deadline`` (``time.perf_counter()`` seconds, or None): the check's own solve
+        (step 6) gives up there (the step's time budget).
 
         The equality-constrained optimum on an active set is an affine map of ``(g, d)``
         (``d`` the active bounds); the map of each active set met is computed once and
@@ -231,7 +234,7 @@ class ActiveSetCheck:
             if found is not None:
                 return found
         # the check's own solve, for a point that meets every row (an answer a little off)
-        exact = (dual_active_set(self, t, equal, lo, hi, slo, shi)
+        exact = (dual_active_set(self, t, equal, lo, hi, slo, shi, deadline)
                  if _Map._primal(E, gap.reshape(-1)) <= self.active_tol else None)
         if exact is not None:
             found, _, _ = self._search(exact, t, x, g, lo, hi, slo, shi, gscale)
