@@ -98,7 +98,10 @@ def stalled_on_limits(mpc: Any, recs: list[Any], traj: Any, tail: int,
         return None  # at rest on the unconstrained law (or a fallback): a fault
     last = recs[-1]
     info, nu = last.info, mpc.nu
-    P, h, w, u_prev = info.data, info.history, info.reference, last.u_prev
+    P = getattr(info, "data", None)
+    if P is None or not hasattr(P, "qp_data"):
+        return None  # a record without the step's problem data (another controller)
+    h, w, u_prev = info.history, info.reference, last.u_prev
     v = lstsq_plan(P, h, w)
     du_free = v[:nu] if mpc.form == "incremental" else v[:nu] - u_prev
     if not np.max(np.abs(du_free)) > 1e-6 * scale:
