@@ -1,0 +1,112 @@
+"""The floor of a QP step in CPython: a hand-written minimal step with the same checks.
+
+Issue 11 asks the library's QP steps on paper-limits to cost at most 2.5x the bare DAQP
+``update`` + ``solve`` of the same QPs.  This script writes the least a verified QP step
+can do in Python, for the SISO paper-limits controller with DAQP, and times it on the QP
+steps of one closed loop, replayed back to back (hot caches, as the bench's bare replay):
+
+* the QP vectors in one product (``[K_g; Z2] d``) and one subtraction;
+* DAQP's ``update`` and ``solve`` on its ``Model`` (the bare part, also timed alone);
+* the certificate at rounding level (1e-12) with DAQP's multipliers: every row met,
+  every nonzero multiplier on its own side's bound, ``|H x + g + R^T y| <= tol``;
+* the first move projected onto the hard limits on floats, and ``u = u_prev + du``.
+
+No validation of the data, no fallback, no record, no time budget: the library's step
+does all of these.  Each minimal move is compared with the library's (1e-9).
+
+    OMP_NUM_THREADS=1 python benchmarks/qp_step_floor.py
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+
+import daqp
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ofmpc._firstmove import project1
+from ofmpc.bench import runner, scenarios
+from ofmpc.plants import as_plant
+
+TOL = 1e-12
+
+
+def main() -> None:
+    with threadpool_limits(1):
+        sc = scenarios.SCENARIOS["paper-limits"]()
+        mpc = sc.controller("daqp")
+        plant = as_plant(sc.plant, sc.model.dt)
+        w, d_in, d_out = sc.signals(sc.steps)
+        plant.reset(np.zeros(sc.nu))
+        loop = runner.closed_loop(mpc, plant, w, d_in, d_out, sc.steps)
+        qp = [i for i in loop.infos if i.path == "qp"]
+        library = np.median(loop.step_ns[[i.path == "qp" for i in loop.infos]]) / 1e3
+        P = mpc.problem
+        nz, m, ny = P.nz, P.C.shape[0], mpc.ny
+        K = np.ascontiguousarray(np.vstack([P.K_g, np.hstack([np.zeros((2 * m, ny)), P.Z2])]))
+        model = daqp.Model()
+        bu, bl = np.concatenate([P.ub, P.u0]), np.concatenate([P.lb, P.l0])
+        model.setup(P.H.copy(), P.g0.copy(), P.C.copy(), bu.copy(), bl.copy())
+        model.settings = {"primal_tol": 1e-9, "dual_tol": 1e-12, "iter_limit": 10000}
+        R = np.vstack([np.eye(nz), P.C])
+        M = np.hstack([P.H, R.T])
+        hi, lo = bu.copy(), bl.copy()
+        o1 = mpc.predictor.input_slice.start + ny
+        lim1 = P.lims[0]
+        dn = np.empty(K.shape[1])
+
+        def step(d: list[float]) -> float | None:
+            dn[:] = d
+            out = K.dot(dn)
+            g = out[:nz]
+            lu = P.lu0 - out[nz:]
+            bu[nz:] = hi[nz:] = lu[m:]
+            bl[nz:] = lo[nz:] = lu[:m]
+            model.update(f=g, bupper=bu, blower=bl)
+            x, _, flag, info = model.solve()
+            if flag != 1:
+                return None
+            lam = info["lam"]
+            r = R.dot(x)
+            gh, gl = hi - r, r - lo
+            if gh.min() < -TOL or gl.min() < -TOL:
+                return None
+            pos, neg = lam > 0, lam < 0
+            if (pos.any() and gh[pos].max() > TOL) or (neg.any() and gl[neg].max() > TOL):
+                return None
+            s = M.dot(np.concatenate([x, lam]))
+            s += g
+            if s.dot(s) > TOL * TOL:
+                return None
+            up = d[o1]
+            return up + project1(float(x[0]), up, *lim1)
+
+        data = [[*i.reference.tolist(), *i.history.tolist()] for i in qp]
+        minimal, bare, same = [], [], 0
+        gc.disable()
+        try:
+            for _ in range(3):
+                for d, info in zip(data, qp, strict=True):
+                    t0 = time.perf_counter_ns()
+                    u = step(d)
+                    minimal.append(time.perf_counter_ns() - t0)
+                    same += u is not None and abs(u - float(info.u[0])) <= 1e-9
+                    t0 = time.perf_counter_ns()  # the same QP again: DAQP alone
+                    model.update(f=K[:nz].dot(dn), bupper=bu, blower=bl)
+                    model.solve()
+                    bare.append(time.perf_counter_ns() - t0)
+        finally:
+            gc.enable()
+    a, b = np.median(minimal) / 1e3, np.median(bare) / 1e3
+    print(f"paper-limits, DAQP, {len(qp)} QP steps x 3, BLAS 1 thread (medians, us)")
+    print(f"  minimal verified QP step (hot replay)       {a:8.2f}   {a / b:5.2f}x bare")
+    print(f"  bare DAQP update + solve (hot, + g product) {b:8.2f}")
+    print(f"  the library's QP step (in the loop)         {library:8.2f}   "
+          f"{library / b:5.2f}x bare")
+    print(f"  minimal moves equal to the library's (1e-9): {same // 3} of {len(qp)}")
+
+
+if __name__ == "__main__":
+    main()
