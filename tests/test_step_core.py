@@ -342,3 +342,26 @@ def test_an_ill_conditioned_factor_keeps_the_back_substitution(monkeypatch, limi
         assert ua.tolist() == ub.tolist() and a.last.path == b.last.path
         u = float(ua[0])
         y, y1, u1 = 1.81 * y - 0.82 * y1 + 0.0047 * u + 0.0044 * u1 + 0.01, y, u
+
+
+def test_a_limit_row_with_a_subnormal_norm_has_an_infinite_slack_and_no_warning():
+    """Found by the nightly profile (a RuntimeWarning at set-up): a row of the fast-path
+    test whose data coefficients are subnormal (2e-310) and whose bound is 1 scales to an
+    infinite slack, which is right (no data within range reaches the row), without numpy's
+    overflow warning."""
+    from ofmpc.fastpath import FastPath
+
+    fp = object.__new__(FastPath)
+
+    class _Data:
+        class predictor:  # noqa: N801  (read as data.predictor.ny)
+            ny = 1
+
+    fp.__dict__.update(data=_Data, c=np.array([1.0, 2.0]), W=np.array([[1e-310], [1.0]]),
+                       E=np.zeros((2, 1)))
+    fp.gain_matrix = lambda first_move=False: np.array([[1.0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        F_s, c_s = fp.scaled_rows()
+    assert c_s[0] == np.inf and c_s[1] == 1.0
+    np.testing.assert_allclose(np.abs(F_s).sum(axis=1), 1.0)

@@ -164,8 +164,9 @@ class FastPath:
         keep = norm > 0
         if (self.c[~keep] < 0).any():
             return None
-        return (np.ascontiguousarray(F[keep] / norm[keep, None]),
-                np.ascontiguousarray(self.c[keep] / norm[keep]))
+        with np.errstate(over="ignore"):  # c / a subnormal norm: an infinite slack, which
+            c_s = self.c[keep] / norm[keep]  # is right (no data within range reaches it)
+        return np.ascontiguousarray(F[keep] / norm[keep, None]), np.ascontiguousarray(c_s)
 
     def gain_matrix(self, first_move: bool = False) -> np.ndarray:
         """``K = R1^{-1} K_c1`` of the plan ``v = K d`` (new); ``first_move``: first rows."""
