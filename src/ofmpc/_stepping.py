@@ -236,11 +236,11 @@ class Stepping(QPSteps):
         x, rng = dn[: 2 * ny], self._options["data_range"]
         if not ddot(x, x) <= rng * rng:  # BLAS ddot: an overflow is inf, never a warning
             return None
-        sl, K1 = pred.input_slice, self._first
+        K1 = self._first  # (the input slot is read only where u_prev is not pending)
         if self._constrained:
             fused = self._fused
             if fused is None:
-                return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
+                return self._finish(t0, dn, hn, dn[:ny], None, hn[pred.input_slice].copy(),
                                     self._options["time_limit"])
             ts = time.perf_counter()  # the fast-path test and the first move: one product
             out = fused[0].dot(dn)
@@ -248,20 +248,20 @@ class Stepping(QPSteps):
             slack = float(r[r.argmin()])  # (argmin, not min: NaN propagates the same)
             tol = _BORDER * (1.0 + math.sqrt(ddot(dn, dn)))
             if not slack > tol and (slack < -tol or not self._meets_exactly(dn, hn)):
-                return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
+                return self._finish(t0, dn, hn, dn[:ny], None, hn[pred.input_slice].copy(),
                                     self._options["time_limit"], True)
             solve_time = time.perf_counter() - ts
-            u_prev = hn[sl].copy() if up is None else up
+            u_prev = hn[pred.input_slice].copy() if up is None else up
             du = self.problem.project(out[: pred.nu], u_prev)
             path = "fast"
         elif K1 is None or pred.form != "incremental" or not self._finite_by_bound:
-            return self._finish(t0, dn, hn, dn[:ny], None, hn[sl].copy(),
+            return self._finish(t0, dn, hn, dn[:ny], None, hn[pred.input_slice].copy(),
                                 self._options["time_limit"])
         else:
             ts = time.perf_counter()  # the first move only: du_k = K_1 d; the plan on demand
             du = K1.dot(dn)
             solve_time = time.perf_counter() - ts
-            u_prev = hn[sl] if up is None else up
+            u_prev = hn[pred.input_slice] if up is None else up
             path = "unconstrained"
         u = u_prev + du  # a new array (u_prev may be a view of the buffer)
         # The commit: dn (this step's data) becomes the committed buffer as it is, with
