@@ -47,13 +47,18 @@ def examples(n: int) -> settings:
 
 #: Backends the properties found failing some solves (the controller then falls back):
 #: their properties run with ``allow_fallback`` (failed steps skipped and counted, every
-#: solved step still checked).  Each has an explicit, strict-xfail regression test in
-#: test_regressions.py; when that starts passing, take the backend off this list.
+#: solved step still checked).  Each had a strict-xfail regression test in
+#: test_regressions.py (OSQP's and qpsolvers:osqp's now pass; they still fall back on other
+#: steps, at the rates below); a backend that no longer falls back comes off this list.
 FALLS_BACK = {
-    "osqp": "iteration limit (10000) on ~5 % of soft-limited closed-loop steps",
-    "proxsuite": "iteration limit on ~0.1 % of steps (and minutes per step with its defaults)",
-    "qpsolvers:osqp": "'not found' on ~9 % of soft-limited closed-loop steps",
-    "qpsolvers:proxqp": "'not found' on ~50 % of soft-limited steps, trivial QPs included",
+    # measured 2026-12 on drawn soft-limited loops (strategies.scenarios(limits=("du", "u",
+    # "y"), steps=40), 400 loops x 40 steps): the rates fell as the check learned to verify
+    # more answers (they were 5 %, 9 % and 50 %); ProxSuite (200 iterations, SOLVER_OPTIONS)
+    # fell back on 0 of 16000 steps and is off the list
+    "osqp": "a fallback on ~0.03 % of soft-limited closed-loop steps (5 of 16000)",
+    "qpsolvers:osqp": "'not found' on ~0.15 % of soft-limited closed-loop steps (23 of 16000)",
+    "qpsolvers:proxqp": "'not found' on ~6 % of soft-limited steps (195 of 3200), trivial QPs"
+                        " included",
 }
 
 #: QP backends available (native first, then qpsolvers'), never "qr".
