@@ -406,17 +406,28 @@ def test_a_one_move_horizon_rests_on_two_limits_off_its_target():
 
 
 @needs_qp
-@pytest.mark.parametrize("fault", ["another optimum", "no free move", "a fallback"])
+@pytest.mark.parametrize("fault", ["another optimum", "a row tighter than the user's",
+                                   "no free move", "a fallback"])
 def test_a_rest_off_target_is_a_failure_unless_proved_held_by_the_limits(monkeypatch, fault):
     """The diagnosis asks each of its conditions: where the QP formed the long way has
-    another optimum (its reference moved), where the law without limits would not move,
-    or where a step of the tail is not a verified QP plan, the rest off target is an
-    ordinary failure, not StalledOnLimits."""
+    another optimum (its reference moved), where the controller's amplitude rows are
+    tighter than the user's limits (seen as the user's limits 0.5 wider than the
+    controller's), where the law without limits would not move, or where a step of the
+    tail is not a verified QP plan, the rest off target is an ordinary failure, not
+    StalledOnLimits."""
     from ofmpc.testing import StalledOnLimits, _rest
 
     if fault == "another optimum":
         real = _rest.qp_vectors
         monkeypatch.setattr(_rest, "qp_vectors", lambda P, h, w, u: real(P, h, w + 1.0, u))
+    elif fault == "a row tighter than the user's":
+        real_rows = _rest.user_limits
+
+        def wider(mpc, u_prev):
+            C, lo, hi, lb, ub = real_rows(mpc, u_prev)
+            return C, lo - 0.5, hi + 0.5, lb, ub
+
+        monkeypatch.setattr(_rest, "user_limits", wider)
     elif fault == "no free move":
         monkeypatch.setattr(_rest, "lstsq_plan", lambda P, h, w: np.zeros(P.nv))
     else:

@@ -252,3 +252,49 @@ def test_qpsolvers_clarabel_warm_started_near_two_parallel_soft_rows():
         pytest.skip("qpsolvers:clarabel is not installed")
     inv.assert_warm_start_invariant(s.mpc(solver="qpsolvers:clarabel"), s.plant, 40,
                                     **s.signals)
+
+
+@pytest.mark.skipif("daqp" not in NATIVE_QP or "clarabel" not in NATIVE_QP,
+                    reason="needs daqp and clarabel")
+@examples(10)
+@given(sts.scenarios(limits=("du", "u"), steps=20), st.sampled_from(["incremental",
+                                                                   "positional"]),
+       st.booleans())
+def test_the_harness_s_own_limit_rows_give_the_controller_s_plans(s, form, blocked):
+    """``testing._rest.user_limits`` builds a step's du/u rows from ``mpc.limits`` alone
+    (the stall diagnosis solves with them, so that a wrong row of the controller's cannot
+    pass as the horizon's optimum): on drawn loops the controller's verified plan meets
+    them, and another backend's optimum with them and the long-way cost has its cost
+    (plans may differ along flat directions: over-actuated loops)."""
+    from hypothesis import assume
+
+    from ofmpc import MPC
+    from ofmpc.solvers import QPData, Status, get_backend
+    from ofmpc.testing import oracle
+    from ofmpc.testing._rest import user_limits
+    from ofmpc.testing._runs import run
+
+    kw = dict(s.tuning.kwargs, form=form)
+    if blocked:
+        kw["Nu"] = [1, 2] if s.tuning.kwargs["N"] >= 3 else 1
+    mpc = MPC(s.model, limits=s.limits, solver="daqp", **kw)
+    _, recs = run(mpc, s.plant, 20, **s.signals)
+    checked = 0
+    for r in recs:
+        if r.info.path != "qp":
+            continue
+        P, h, w = r.info.data, r.info.history, r.info.reference
+        g, _, _ = oracle.qp_vectors(P, h, w, r.u_prev)
+        C, lo, hi, lb, ub = user_limits(mpc, r.u_prev)
+        backend = get_backend("clarabel")
+        backend.setup(QPData(H=np.array(P.H), g=g, C=C, l=lo, u=hi, lb=lb, ub=ub))
+        sol = backend.solve(g)
+        assert sol.status is Status.OPTIMAL, sol.raw_status
+        z = r.info.z  # the controller's plan: within the user's rows, and as good as any
+        scale = max(1.0, float(np.abs(z).max()))
+        assert (C @ z >= lo - 1e-9 * scale).all() and (C @ z <= hi + 1e-9 * scale).all()
+        assert (z >= lb - 1e-9 * scale).all() and (z <= ub + 1e-9 * scale).all()
+        cost = [0.5 * x @ P.H @ x + g @ x for x in (z, sol.x)]
+        assert abs(cost[0] - cost[1]) <= 1e-7 * max(1.0, abs(cost[1])), cost
+        checked += 1
+    assume(checked)

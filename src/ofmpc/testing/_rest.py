@@ -17,9 +17,12 @@ from doing so within the run, and this module tells them apart from a fault:
   longer N or Nu removes this one.  :func:`stalled_on_limits` asks for it, independently
   of the controller: the loop at rest, every plan of the tail a verified QP plan, the
   unconstrained plan (a plain least squares of the paper's formulation,
-  :func:`ofmpc.testing.oracle.lstsq_plan`) moving, and the QP formed the long way
-  (:func:`ofmpc.testing.oracle.qp_vectors`) solved by another backend with a first move
-  of zero.  Anything less is a failure, reported as one.
+  :func:`ofmpc.testing.oracle.lstsq_plan`) moving, and the QP formed the long way (the
+  cost by :func:`ofmpc.testing.oracle.qp_vectors`, the limits by :func:`user_limits`
+  from ``mpc.limits`` alone) solved by another backend, whose optimum the loop's plan
+  (which stays) meets and matches in cost to 1e-7.
+  Anything less is a failure, reported as one; so is a loop with output limits, whose
+  slacks are the controller's own formulation.
 """
 
 from __future__ import annotations
@@ -32,7 +35,8 @@ import numpy as np
 from ._report import fmt as _fmt
 from .oracle import lstsq_plan, qp_vectors
 
-__all__ = ["StalledOnLimits", "contraction", "further_steps", "stalled_on_limits"]
+__all__ = ["StalledOnLimits", "contraction", "further_steps", "stalled_on_limits",
+           "user_limits"]
 
 #: The backends an independent re-solve prefers, in turn (another one than the loop's).
 _RESOLVERS = ("clarabel", "proxsuite", "daqp", "osqp")
@@ -106,12 +110,11 @@ def stalled_on_limits(mpc: Any, recs: list[Any], traj: Any, tail: int,
     du_free = v[:nu] if mpc.form == "incremental" else v[:nu] - u_prev
     if not np.max(np.abs(du_free)) > 1e-6 * scale:
         return None  # the law without limits would stay too: not the limits' doing
-    checked_by, first = _resolve(P, h, w, u_prev, info.backend)
-    if checked_by is None:
-        return None
+    checked_by, x, gap = _resolve(mpc, P, h, w, u_prev, info.backend, info.z)
+    if checked_by is None or not gap <= 1e-7:
+        return None  # the loop's plan is not the optimum of the user's limits
+    first = x[:nu]
     du = first if mpc.form == "incremental" else first - u_prev
-    if not np.max(np.abs(du)) <= 1e-6 * scale:
-        return None  # another backend moves: the loop's plans were not the optimum
     lim = mpc.limits.resolve(nu, mpc.ny)
     u = last.u
     on = np.flatnonzero((np.abs(u - lim.u_min) <= 1e-9 * scale)
@@ -122,24 +125,68 @@ def stalled_on_limits(mpc: Any, recs: list[Any], traj: Any, tail: int,
         f"loop is at rest off its target, held by its limits (a constrained equilibrium of "
         f"the horizon, not a fault): w - y = {_fmt(e)}, u = {_fmt(u)} (inputs "
         f"{on.tolist()} on an amplitude limit); every plan of the last {tail} samples was a "
-        f"verified QP plan with du = 0, and {checked_by} solving the last step's QP formed "
-        f"the long way moves by {_fmt(du)}, while the plan without limits would move by "
+        f"verified QP plan with du = 0, as optimal as {checked_by}'s plan of the last step's "
+        f"QP formed the long way (relative cost gap {gap:.1g}; its first move {_fmt(du)}), "
+        f"while the plan without limits would move by "
         f"{_fmt(du_free)}. The limits allow the target; a longer N or Nu lets the horizon "
         f"see the way there.", e, du_free, checked_by)
 
 
-def _resolve(P: Any, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray,
-             own: str) -> tuple[str | None, np.ndarray]:
-    """The first move of the step's QP formed the long way, by a backend other than ``own``."""
-    from ..solvers import Status, available_backends, get_backend
+def _resolve(mpc: Any, P: Any, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray,
+             own: str, z: np.ndarray) -> tuple[str | None, np.ndarray, float]:
+    """The step's QP formed the long way, solved by a backend other than ``own``.
+
+    The cost from the predictor's maps (:func:`~ofmpc.testing.oracle.qp_vectors`), the
+    limits from ``mpc.limits`` alone (:func:`user_limits`), not from the controller's rows:
+    a row of the controller's own that is wrong (too tight) cannot make its stall look
+    like the horizon's.  Returns the backend, its optimum, and the relative cost gap of the
+    loop's plan ``z`` to it (inf where ``z`` breaks one of those limits by more than 1e-9
+    relative; the plans may differ along flat directions, the costs not).  ``(None, ...)``
+    without another backend, with output limits, or when that backend fails.
+    """
+    from ..solvers import QPData, Status, available_backends, get_backend
 
     names = [n for n in _RESOLVERS if n in available_backends() and n != own]
-    if not names:
-        return None, np.zeros(0)
+    rows = user_limits(mpc, u_prev)
+    if not names or rows is None or P.nz != P.nv:
+        return None, np.zeros(0), np.inf
+    g, _, _ = qp_vectors(P, h, w, u_prev)
+    C, lo, hi, lb, ub = rows
+    H = np.array(P.H)
     backend = get_backend(names[0])
-    backend.setup(P.qp_data())
-    g, lo, hi = qp_vectors(P, h, w, u_prev)
-    sol = backend.solve(g, lo, hi)
+    backend.setup(QPData(H=H, g=g, C=C, l=lo, u=hi, lb=lb, ub=ub))
+    sol = backend.solve(g)
     if sol.status is not Status.OPTIMAL:
-        return None, np.zeros(0)
-    return names[0], sol.x[: u_prev.size]
+        return None, np.zeros(0), np.inf
+    tol = 1e-9 * max(1.0, float(np.abs(z).max()))
+    r = C @ z
+    if not ((r >= lo - tol).all() and (r <= hi + tol).all()
+            and (z >= lb - tol).all() and (z <= ub + tol).all()):
+        return names[0], sol.x, np.inf
+    cost = [0.5 * x @ H @ x + g @ x for x in (z, sol.x)]
+    return names[0], sol.x, abs(cost[0] - cost[1]) / max(1.0, abs(cost[1]))
+
+
+def user_limits(mpc: Any, u_prev: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    """``(C, l, u, lb, ub)`` of a step's plan from ``mpc.limits``, built here, or None.
+
+    One move (incremental: the increment; positional: the amplitude) per block, ``Nu``
+    blocks: the amplitude of block ``j`` is ``u_prev + du_0 + .. + du_j`` (incremental)
+    and its increment ``u_j - u_{j-1}`` (positional, ``u_{-1} = u_prev``).  None with
+    output limits (their slacks are the controller's own formulation).
+    """
+    lim = mpc.limits.resolve(mpc.nu, mpc.ny)
+    if np.isfinite(lim.y_min).any() or np.isfinite(lim.y_max).any():
+        return None
+    nu, nb = mpc.nu, mpc.Nu
+    steps = np.kron(np.tril(np.ones((nb, nb))), np.eye(nu))  # cumulative sums
+    diffs = np.kron(np.eye(nb) - np.eye(nb, k=-1), np.eye(nu))  # first differences
+    up = np.tile(u_prev, nb)
+    if mpc.form == "incremental":  # rate limits as the box, amplitudes as rows
+        lb, ub = np.tile(lim.du_min, nb), np.tile(lim.du_max, nb)
+        C, lo, hi = steps, np.tile(lim.u_min, nb) - up, np.tile(lim.u_max, nb) - up
+    else:  # amplitudes as the box, rates as rows
+        lb, ub = np.tile(lim.u_min, nb), np.tile(lim.u_max, nb)
+        first = np.concatenate([u_prev, np.zeros(nu * (nb - 1))])
+        C, lo, hi = diffs, np.tile(lim.du_min, nb) + first, np.tile(lim.du_max, nb) + first
+    return C, lo, hi, lb, ub
