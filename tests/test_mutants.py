@@ -11,6 +11,7 @@ on the code as it is.  The kill rate is printed (``pytest -s tests/test_mutants.
 from __future__ import annotations
 
 import contextlib
+import re
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -40,7 +41,7 @@ PAPER = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
 
 # -- the mutants ------------------------------------------------------------------------
 def _no_verification(mp: pytest.MonkeyPatch) -> None:
-    def accept(self, x, g, l, u, duals=None, certify=True):  # noqa: E741
+    def accept(self, x, g, l, u, duals=None, certify=True, deadline=None):  # noqa: E741
         return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
     mp.setattr(ActiveSetCheck, "refine", accept)
 
@@ -184,6 +185,17 @@ def _planted(mutant: str | None) -> Iterator[pytest.MonkeyPatch]:
         mp.undo()
 
 
+def _misfit(mutant: str | None, exc: BaseException) -> None:
+    """A mutant whose stand-in no longer takes the arguments the code passes is no kill.
+
+    (The verification-off mutant was twice 'killed' by a TypeError after ``refine`` took
+    a new argument, once by the soak alone.)
+    """
+    if isinstance(exc, TypeError) and re.search(r"positional argument|keyword argument",
+                                                str(exc)):
+        raise AssertionError(f"the mutant {mutant!r} does not fit the code: {exc}") from exc
+
+
 def _first_failure(mutant: str | None) -> str | None:
     """The first detector that fails with ``mutant`` planted (None: all pass)."""
     for name, detect in DETECTORS.items():
@@ -191,6 +203,7 @@ def _first_failure(mutant: str | None) -> str | None:
             try:
                 detect(mp)
             except (Exception, pytest.fail.Exception) as exc:  # noqa: BLE001 - any failure kills
+                _misfit(mutant, exc)
                 return f"{name}: {type(exc).__name__}"
     return None
 
@@ -220,7 +233,8 @@ def test_the_soak_alone_kills_most_mutants():
             try:
                 _soak(mp)
                 killed[m] = False
-            except (Exception, pytest.fail.Exception):  # noqa: BLE001
+            except (Exception, pytest.fail.Exception) as exc:  # noqa: BLE001
+                _misfit(m, exc)
                 killed[m] = True
     rate = sum(killed.values()) / len(killed)
     print(f"\nsoak-only kill rate {rate:.0%}: survivors {[m for m, k in killed.items() if not k]}")
