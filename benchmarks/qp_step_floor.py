@@ -45,6 +45,8 @@ def main() -> None:
         library = np.median(loop.step_ns[[i.path == "qp" for i in loop.infos]]) / 1e3
         P = mpc.problem
         nz, m, ny = P.nz, P.C.shape[0], mpc.ny
+        if nz != P.nv:  # g = K_g d below has no slack part
+            raise SystemExit("qp_step_floor: written for limits without soft output limits")
         K = np.ascontiguousarray(np.vstack([P.K_g, np.hstack([np.zeros((2 * m, ny)), P.Z2])]))
         model = daqp.Model()
         bu, bl = np.concatenate([P.ub, P.u0]), np.concatenate([P.lb, P.l0])

@@ -179,7 +179,7 @@ def assert_offset_free(
     plant = mpc.model if plant is None else plant
     tail = max(10, mpc.N) if tail is None else tail
     nd = _disturbance_channels(mpc, plant, measured_disturbance)
-    steps_given = steps
+    sized = 0  # the samples of a run the harness sized itself (it may lengthen that one)
     if steps is None:
         start = max(
             _last_change(reference, mpc.ny),
@@ -187,8 +187,7 @@ def assert_offset_free(
             _last_change(output_disturbance, mpc.ny),
             _last_change(measured_disturbance, nd),
         )
-        steps = start + _settling_steps(mpc, plant) + tail
-    sized = steps if steps_given is None else 0  # the harness sized the run (may lengthen it)
+        steps = sized = start + _settling_steps(mpc, plant) + tail
     dt = float(mpc.model.dt)
     t_end = (steps - 1) * dt
     w = _final(reference, t_end, dt, mpc.ny)

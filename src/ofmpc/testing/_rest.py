@@ -179,14 +179,14 @@ def user_limits(mpc: Any, u_prev: np.ndarray) -> tuple[np.ndarray, ...] | None:
     if np.isfinite(lim.y_min).any() or np.isfinite(lim.y_max).any():
         return None
     nu, nb = mpc.nu, mpc.Nu
-    steps = np.kron(np.tril(np.ones((nb, nb))), np.eye(nu))  # cumulative sums
-    diffs = np.kron(np.eye(nb) - np.eye(nb, k=-1), np.eye(nu))  # first differences
-    up = np.tile(u_prev, nb)
     if mpc.form == "incremental":  # rate limits as the box, amplitudes as rows
+        C = np.kron(np.tril(np.ones((nb, nb))), np.eye(nu))  # cumulative sums
+        shift = -np.tile(u_prev, nb)
         lb, ub = np.tile(lim.du_min, nb), np.tile(lim.du_max, nb)
-        C, lo, hi = steps, np.tile(lim.u_min, nb) - up, np.tile(lim.u_max, nb) - up
+        lo, hi = np.tile(lim.u_min, nb) + shift, np.tile(lim.u_max, nb) + shift
     else:  # amplitudes as the box, rates as rows
+        C = np.kron(np.eye(nb) - np.eye(nb, k=-1), np.eye(nu))  # first differences
+        shift = np.concatenate([u_prev, np.zeros(nu * (nb - 1))])
         lb, ub = np.tile(lim.u_min, nb), np.tile(lim.u_max, nb)
-        first = np.concatenate([u_prev, np.zeros(nu * (nb - 1))])
-        C, lo, hi = diffs, np.tile(lim.du_min, nb) + first, np.tile(lim.du_max, nb) + first
+        lo, hi = np.tile(lim.du_min, nb) + shift, np.tile(lim.du_max, nb) + shift
     return C, lo, hi, lb, ub
