@@ -155,13 +155,17 @@ def test_huge_data_is_refused_or_tracked(name):
     with pytest.raises(MeasurementError, match="supported data range"):
         mpc.step(0.0, 1e12)
     y1 = y2 = u1 = u2 = 0.0
-    paths = []
+    paths, raws = [], []
     for _ in range(300):
         y = 0.0047 * u1 + 0.0044 * u2 + 1.81 * y1 - 0.82 * y2
         u = float(mpc.step(y, 1e8)[0])
         paths.append(mpc.last.path)
+        raws.append(mpc.last.raw_status)
         u2, u1, y2, y1 = u1, u, y1, y
     assert "fallback" not in paths and abs(y - 1e8) <= 1e-6 * 1e8
+    # the QPs of data this large went to the solver in scaled units (scaled_solve)
+    scaled = [r for p, r in zip(paths, raws, strict=True) if p == "qp" and "(scaled 1/" in r]
+    assert scaled and len(scaled) == paths.count("qp")
 
 
 def test_every_daqp_exit_flag_is_mapped():

@@ -75,8 +75,13 @@ class QPSteps:
         """The plan of a step whose unconstrained plan misses a limit (module docstring)."""
         P = self.problem
         if P.lims is not None:  # few inputs: the bounds on floats; arrays only to recover
-            each = (bounds1(up, *q) for up, q in zip(u_prev.tolist(), P.lims, strict=True))
-            if all(lo <= hi for lo, hi in each):
+            if P.lim1 is not None:
+                lo1, hi1 = bounds1(float(u_prev[0]), *P.lim1)
+                inside = lo1 <= hi1
+            else:
+                each = (bounds1(up, *q) for up, q in zip(u_prev.tolist(), P.lims, strict=True))
+                inside = all(lo <= hi for lo, hi in each)
+            if inside:
                 return self._qp(dn, hn, w, u_prev, None, None, time_limit, t0, None)
         lo, hi = P.first_move_bounds(u_prev)
         out = lo > hi
@@ -253,10 +258,9 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
     """
     D = ws.data
-    size = ws.data_scale()
-    if not size > SCALE_FROM:  # the vectors are the library's own: the trusted entry
+    if not ws.exceeds(SCALE_FROM):  # the vectors are the library's own: the trusted entry
         return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
-    s = 2.0 ** math.frexp(size)[1]
+    s = 2.0 ** math.frexp(ws.data_scale())[1]
     sol = backend.solve_trusted(ws.g / s, ws.l / s, ws.u / s, D.lb / s, D.ub / s,
                                 None if warm is None else warm / s, budget)
     cand = None if sol.candidate is None else sol.candidate * s

@@ -19,7 +19,7 @@ import numpy as np
 from .limits import ResolvedLimits
 from .predictor import Predictor
 
-__all__ = ["LimitRows", "first_reachable", "limit_rows"]
+__all__ = ["LimitRows", "first_reachable", "limit_rows", "verification_rows"]
 
 
 def first_reachable(first_move: np.ndarray, scale: float, y_from: int = 0) -> int:
@@ -141,3 +141,26 @@ def limit_rows(P: Predictor, lim: ResolvedLimits | None) -> LimitRows:
         f_idx=np.concatenate(f_idx) if f_idx else np.zeros(0, dtype=int),
         slack_rows=slack_rows, ns=ns,
     )
+
+
+def verification_rows(C: np.ndarray, lb: np.ndarray, ub: np.ndarray, l0: np.ndarray,
+                      u0: np.ndarray, m: int) -> tuple[np.ndarray, ...]:
+    """``(V, idx, sign, c_box)``: rows ``V z <= c`` for every finite bound (read-only).
+
+    The box rows ``lb <= z <= ub`` come first (``c_box``), then the first ``m`` rows of
+    ``l <= C z <= u``, whose right side is ``sign * [l; u][idx]`` per step (the pattern of
+    finite bounds is that of ``l0, u0``).
+    """
+    nz, M = C.shape[1], C.shape[0]
+    eye = np.eye(nz)
+    lbf = np.nonzero(np.isfinite(lb))[0]
+    ubf = np.nonzero(np.isfinite(ub))[0]
+    lf = np.nonzero(np.isfinite(l0[:m]))[0]
+    uf = np.nonzero(np.isfinite(u0[:m]))[0]
+    V = np.ascontiguousarray(np.vstack([-eye[lbf], eye[ubf], -C[lf], C[uf]]))
+    c_box = np.concatenate([-lb[lbf], ub[ubf]])
+    idx = np.concatenate([lf, M + uf])
+    sign = np.concatenate([-np.ones(lf.size), np.ones(uf.size)])
+    for a in (V, idx, sign, c_box):
+        a.flags.writeable = False
+    return V, idx, sign, c_box

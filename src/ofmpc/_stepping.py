@@ -292,9 +292,14 @@ class Stepping(QPSteps):
         z, P, nu = out.z, out.data, self.predictor.nu
         # the hard limits hold exactly, not to a tolerance (ProblemData.project)
         if self.predictor.form == "incremental":
-            z[:nu] = P.project(z[:nu], u_prev, out.bounds)
-            du = z[:nu].copy()
-            u = u_prev + du
+            if P.lim1 is not None and out.bounds is None:  # one input: on floats
+                up = float(u_prev[0])
+                z[0] = du1 = project1(float(z[0]), up, *P.lim1)
+                du, u = np.array((du1,)), np.array((up + du1,))
+            else:
+                z[:nu] = P.project(z[:nu], u_prev, out.bounds)
+                du = z[:nu].copy()
+                u = u_prev + du
         else:
             z[:nu] = u_prev + P.project(z[:nu] - u_prev, u_prev, out.bounds)
             u = z[:nu].copy()
@@ -348,8 +353,6 @@ class Stepping(QPSteps):
                         preview, c1, self._options["limit_tol"])
         self._info = None
         return u.copy()
-
-
 
     def hold(self, y: Any = None, *, v: Any = None) -> np.ndarray:
         """Re-apply the last input (``du = 0``) and keep the bookkeeping consistent.

@@ -19,12 +19,14 @@ folded at set-up (``f`` and ``b`` are never formed on the step's path).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
+from scipy.linalg.blas import ddot
 
 from ._firstmove import FLOAT_INPUTS, project1
-from ._rows import first_reachable, limit_rows
+from ._rows import first_reachable, limit_rows, verification_rows
 from .exceptions import ConfigurationError
 from .limits import Limits, ResolvedLimits
 from .predictor import Predictor
@@ -185,28 +187,8 @@ class ProblemData:
         Z[self.m_hard :] = self.M_soft
         set_(self, "Z2", np.ascontiguousarray(np.vstack([Z, Z])))
         set_(self, "lu0", np.concatenate([self.l0, self.u0]))
-        set_(self, "checks_hard", self._verification_rows(self.m_hard))
-        set_(self, "checks_all", self._verification_rows(self.C.shape[0]))
-
-    def _verification_rows(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(V, idx, sign, c_box)``: rows ``V z <= c`` for every finite bound.
-
-        The box rows come first (``c_box``), then the first ``m`` limit rows, whose right
-        side is ``sign * [l; u][idx]`` per step.
-        """
-        nz, M = self.nz, self.C.shape[0]
-        eye = np.eye(nz)
-        lbf = np.nonzero(np.isfinite(self.lb))[0]
-        ubf = np.nonzero(np.isfinite(self.ub))[0]
-        lf = np.nonzero(np.isfinite(self.l0[:m]))[0]
-        uf = np.nonzero(np.isfinite(self.u0[:m]))[0]
-        V = np.vstack([-eye[lbf], eye[ubf], -self.C[lf], self.C[uf]])
-        c_box = np.concatenate([-self.lb[lbf], self.ub[ubf]])
-        idx = np.concatenate([lf, M + uf])
-        sign = np.concatenate([-np.ones(lf.size), np.ones(uf.size)])
-        for a in (V, idx, sign, c_box):
-            a.flags.writeable = False
-        return np.ascontiguousarray(V), idx, sign, c_box
+        for name, m in (("checks_hard", self.m_hard), ("checks_all", self.C.shape[0])):
+            set_(self, name, verification_rows(self.C, self.lb, self.ub, self.l0, self.u0, m))
 
     # -- set-up ------------------------------------------------------------------------
     def qp_data(self) -> QPData:
@@ -297,7 +279,7 @@ class StepWorkspace:
     backends read them, the optimality check reads ``l`` and ``u`` together).
     """
 
-    __slots__ = ("data", "g", "l", "u", "lu", "_buf", "_finite", "_c")
+    __slots__ = ("data", "g", "l", "u", "lu", "_buf", "_finite", "_c", "_d", "_bound")
 
     def __init__(self, data: ProblemData) -> None:
         self.data = data
@@ -308,6 +290,18 @@ class StepWorkspace:
         self.l, self.u = self.lu[:m], self.lu[m:]
         # g and the finite row bounds: their indices in [g; l; u] are fixed (data_scale)
         self._finite = None if np.isfinite(buf).all() else np.flatnonzero(np.isfinite(buf))
+        # exceeds(): data_scale() <= k ||d||_2 + c after fill(d, ...) with a constant w
+        # (|K_i d| <= ||K_i||_2 ||d||_2 row by row), k the largest row norm of K_g and Z2,
+        # c the largest constant (the finite row bounds [l0; u0], the slacks' part of g0,
+        # the box); 1e-9 covers the rounding of the products and of the norms (far more
+        # than it can be for any size here)
+        rownorm = [float(np.sqrt(np.square(M).sum(axis=1)).max(initial=0.0))
+                  for M in (data.K_g, data.Z2)]
+        lu0 = buf[nz:]
+        const = np.concatenate([np.abs(data.g0[data.nv :]), np.abs(lu0[np.isfinite(lu0)])])
+        self._bound = (max(rownorm) * (1.0 + 1e-9),
+                       max(float(const.max(initial=0.0)), data.box_scale) * (1.0 + 1e-9))
+        self._d: np.ndarray | None = None
         self._c = {soft: np.concatenate([data.checks_all[3] if soft else data.checks_hard[3],
                                          np.zeros((data.checks_all if soft
                                                    else data.checks_hard)[1].size)])
@@ -325,9 +319,11 @@ class StepWorkspace:
         gv = self.g[: D.nv]
         if w.shape[0] == D.predictor.ny:
             np.dot(D.K_g, d, out=gv)
+            self._d = d
         else:
             np.dot(D.K_gw, w, out=gv)
             gv += D.K_gh @ h
+            self._d = None
         if self.lu.size:
             # one product: u_{k-1} is a part of h (the controller passes h's own)
             np.subtract(D.lu0, D.Z2.dot(h), out=self.lu)
@@ -343,6 +339,7 @@ class StepWorkspace:
         """
         move = np.where(lo > 0, hi, lo)  # as the controller's recovery
         D = self.data
+        self._d = None  # the rows moved: exceeds() searches the vectors
         for c in np.flatnonzero(out):
             rows = np.flatnonzero(D.row_channel[: D.m_hard] == c)
             if move[c] < 0:  # above the range: cumulative moves <= the recovery move
@@ -356,6 +353,24 @@ class StepWorkspace:
         if not v.size:
             return self.data.box_scale
         return max(max(float(v[v.argmax()]), -float(v[v.argmin()])), self.data.box_scale)
+
+    def exceeds(self, limit: float) -> bool:
+        """``data_scale() > limit``, decided by a bound first where it can be.
+
+        After :meth:`fill` with a constant reference (``g = K_g d``, ``[l; u] = [l0; u0] -
+        Z2 h``, ``h`` a part of ``d``), every entry :meth:`data_scale` reads is at most
+        ``k ||d||_2 + c`` (``__init__``: ``k`` the largest row norm); when that is within
+        ``limit`` the answer is no without reading the vectors, otherwise (and after
+        :meth:`recovering`, a preview, or NaN data) :meth:`data_scale` decides.  The same
+        answer either way; on the QP steps of the SISO examples the bound decides (a
+        controller with large gains, ``k`` in the thousands, leaves it to the search).
+        """
+        d = self._d
+        if d is not None:
+            k, c = self._bound
+            if k * math.sqrt(ddot(d, d)) + c <= limit:  # (NaN or inf: not within)
+                return False
+        return bool(self.data_scale() > limit)
 
     def violation(self, z: np.ndarray, tol: float = 0.0, soft: bool = True) -> float:
         """Largest violation of this step's limits by ``z`` beyond ``tol``.
