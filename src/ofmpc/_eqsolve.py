@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
+from scipy.linalg.lapack import dgeqp3, dpotrf, dpotrs, dtrtrs
 
 from ._activeset import _MAX, Verdict
 
@@ -80,35 +80,48 @@ def _multipliers(Y: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         if piv[piv.argmin()] < 1e-6 * piv[piv.argmax()]:
             info = -1
 
+    independent: list[Callable[[np.ndarray], np.ndarray]] = []  # made on first need
+
     def solve(rhs: np.ndarray) -> np.ndarray:
         if info == 0:
             lam, bad = dpotrs(c, rhs, lower=1)
             if bad == 0 and np.isfinite(lam).all() and not _MAX(np.abs(S @ lam - rhs)) > (
                     1e-8 * max(1.0, float(_MAX(np.abs(rhs))))):
                 return lam
-        return _on_independent_rows(Y, S, rhs)  # dependent rows (degenerate)
+        if not independent:  # dependent rows (degenerate): one pivoted QR for both solves
+            independent.append(_on_independent_rows(Y, S))
+        return independent[0](rhs)
     return solve
 
 
-def _on_independent_rows(Y: np.ndarray, S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """``S lam = rhs`` (``S = Y^T Y``) on the independent columns of ``Y`` only.
+def _on_independent_rows(Y: np.ndarray, S: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The solve ``rhs -> lam`` of ``S lam = rhs`` (``S = Y^T Y``) on the independent
+    columns of ``Y`` only.
 
-    Independent by a pivoted QR (``|R_ii| > 1e-10 |R_00|``); the rest get zero
-    multipliers: at a degenerate vertex those rows are implied and hold exactly (the search
-    checks it), where a least-squares multiplier of the whole set missed them by rounding.
+    Independent by a pivoted QR (``|R_ii| > 1e-10 |R_00|``; LAPACK's ``dgeqp3``, which
+    ``scipy.linalg.qr(pivoting=True)`` calls, without that wrapper's 60-400 us); the rest
+    get zero multipliers: at a degenerate vertex those rows are implied and hold exactly
+    (the search checks it), where a least-squares multiplier of the whole set missed them
+    by rounding.
     """
-    _, R, piv = scipy.linalg.qr(Y, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(R))
+    qr, jpvt, _, _, info = dgeqp3(Y)
+    if info != 0:  # (an argument LAPACK refused: not for a finite Y)
+        _, R, piv = scipy.linalg.qr(Y, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(R))
+    else:
+        diag, piv = np.abs(np.diagonal(qr)), jpvt - 1
     rank = int(np.count_nonzero(diag > 1e-10 * diag[0])) if diag.size and diag[0] > 0 else 0
     keep = np.sort(piv[:rank])
-    lam = np.zeros(rhs.size)
-    if rank:
-        Sk = S[np.ix_(keep, keep)]
-        c, info = dpotrf(Sk, lower=1, clean=0)
-        if info == 0:
-            lam_k, info = dpotrs(c, rhs[keep], lower=1)
-        lam[keep] = lam_k if info == 0 else np.linalg.lstsq(Sk, rhs[keep], rcond=None)[0]
-    return lam
+    Sk = S[np.ix_(keep, keep)]
+    c, ok = dpotrf(Sk, lower=1, clean=0) if rank else (None, 0)
+
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        lam = np.zeros(rhs.size)
+        if rank:
+            lam_k, info = dpotrs(c, rhs[keep], lower=1) if ok == 0 else (None, 1)
+            lam[keep] = lam_k if info == 0 else np.linalg.lstsq(Sk, rhs[keep], rcond=None)[0]
+        return lam
+    return solve
 
 
 def signed_multipliers(terms: Terms, tol: float, z: np.ndarray, g: np.ndarray,
