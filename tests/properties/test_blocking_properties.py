@@ -213,3 +213,40 @@ def test_offset_free_with_an_active_limit_and_blocks_settles_slowly():
     # the rate measured in the tail, not a longer run for every case: sized as before
     with pytest.raises(AssertionError, match="offset-free tracking failed"):
         inv.assert_offset_free(s.mpc(), s.plant, steps=142, **s.signals)
+
+
+# Found by the nightly profile: over-actuated 2 x 3, N = 9, blocks (6, 1, 1, 1), u_0 on its
+# upper limit.  The loop comes to rest off its target, but geometrically (|du| 1.4e-9 after
+# the 155 samples sized from the unconstrained loop, at rest only near 300): not yet at rest,
+# so the harness could not diagnose it and failed it as a fault.  It now runs on until the
+# moves rest, then proves the constrained equilibrium of the horizon; N = 20 reaches the
+# target.
+_A3 = [[[0.0, 0.0], [0.0, -1.4533686325659672]], [[0.0, 0.0], [0.0, 0.5625]], _Z]
+_C1 = [[0.4714045207910315, 0.2721655269759086, -0.38490017945975047],
+       [0.0, -0.24286860440690855, 0.021002341455023606]]
+_C3 = [_C1[0], [0.0, 0.5748425971956724, 0.021002341455023606]]
+
+
+@needs_qp
+def test_a_loop_coming_to_rest_off_target_on_its_limits_is_diagnosed():
+    import numpy as np
+
+    from ofmpc import MPC, ARXModel, Limits
+    from ofmpc.testing import StalledOnLimits
+
+    model = ARXModel(A=_A3, B=[_C1, _C1, _C3])
+    lim = Limits(du_min=-1.0, du_max=1.0, u_min=-1.0,
+                 u_max=[1.3535533905932735, 2.020620726159657, 1.2886751345948122])
+
+    def mpc(N):
+        return MPC(model, N=N, Nu=(6, 1, 1, 1), Qy=1.0, Qu=0.5, limits=lim)
+
+    w = np.array([1.0, 1.0])
+    with pytest.raises(StalledOnLimits, match=r"inputs \[0\] on an amplitude limit"):
+        inv.assert_offset_free(mpc(9), model, reference=w)
+    # sized as before: given the 155 samples, the loop is not at rest, an ordinary failure
+    with pytest.raises(AssertionError, match="offset-free tracking failed") as exc:
+        inv.assert_offset_free(mpc(9), model, reference=w, steps=155)
+    assert not isinstance(exc.value, StalledOnLimits)
+    report = inv.assert_offset_free(mpc(20), model, reference=w)
+    assert np.abs(report.trajectory.e[-1]).max() <= 1e-6  # (assert_offset_free passed)

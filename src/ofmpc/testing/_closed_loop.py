@@ -20,7 +20,7 @@ from ._report import BAD_PATHS as _BAD_PATHS
 from ._report import Report
 from ._report import fmt as _fmt
 from ._report import signals as _signals
-from ._rest import contraction, further_steps, stalled_on_limits
+from ._rest import REST, contraction, further_steps, stalled_on_limits
 from ._runs import StepRecord, run
 from .analysis import closed_loop_radius
 
@@ -167,7 +167,9 @@ def assert_offset_free(
 
     With limits, a run the harness sized whose tail is still decaying (a limit active
     leaves the loop the slower rate of the law on that active set) is lengthened by what
-    the rate measured in its tail needs, up to 8x in all (``Report.notes`` says so).
+    the rate measured in its tail needs, up to 8x in all (``Report.notes`` says so); so
+    is one whose error holds while its moves still decay (a loop coming to rest off its
+    target), until the moves are at rest, where the diagnosis below can tell.
 
     Raises ``ValueError`` when the limits do not allow the steady state (no input within
     the amplitude limits reaches the reference, or the reference is outside the soft output
@@ -213,13 +215,20 @@ def assert_offset_free(
         # a slow tail (a limit active: the law on that active set sets the rate): run on
         # for what the rate measured in the tail needs, up to 8x the sized run in all
         more = further_steps(contraction(e), worst, tol * scale, 8 * sized - steps)
+        why = "the tail decayed slowly"
+        if not more:  # an offset that holds while the loop still comes to rest: run on
+            # until its moves and output changes are at rest over the tail (the diagnosis)
+            moves = np.hstack([traj.du[-tail + 1 :], np.diff(traj.y_true[-tail:], axis=0)])
+            more = further_steps(contraction(moves), float(np.max(np.abs(moves))),
+                                 REST * scale / tail, 8 * sized - steps)
+            why = "the loop was still coming to rest off its target"
         if not more:
             break
         steps += more
         traj, recs = run(mpc, plant, steps, **sig)
         e = traj.e[-tail:]
         worst = float(np.max(np.abs(e)))
-        notes.append(f"run lengthened to {steps} samples: the tail decayed slowly")
+        notes.append(f"run lengthened to {steps} samples: {why}")
     if not worst <= tol * scale:
         stalled = stalled_on_limits(mpc, recs, traj, tail, scale)
         if stalled is not None:

@@ -35,8 +35,12 @@ import numpy as np
 from ._report import fmt as _fmt
 from .oracle import lstsq_plan, qp_vectors
 
-__all__ = ["StalledOnLimits", "contraction", "further_steps", "stalled_on_limits",
+__all__ = ["REST", "StalledOnLimits", "contraction", "further_steps", "stalled_on_limits",
            "user_limits"]
+
+#: A loop is at rest when its moves and its outputs' spread over the tail are within this,
+#: relative to the size of the signals.
+REST = 1e-9
 
 #: The backends an independent re-solve prefers, in turn (another one than the loop's).
 _RESOLVERS = ("clarabel", "proxsuite", "daqp", "osqp")
@@ -94,7 +98,7 @@ def stalled_on_limits(mpc: Any, recs: list[Any], traj: Any, tail: int,
     """
     if mpc.limits is None or len(recs) < tail or tail < 2:
         return None
-    rest = 1e-9 * scale
+    rest = REST * scale
     if not (np.max(np.abs(traj.du[-tail:])) <= rest
             and np.max(np.ptp(traj.y_true[-tail:], axis=0)) <= rest):
         return None  # not at rest
