@@ -54,7 +54,11 @@ FALLS_BACK = {
     # measured 2026-12 on drawn soft-limited loops (strategies.scenarios(limits=("du", "u",
     # "y"), steps=40), 400 loops x 40 steps): the rates fell as the check learned to verify
     # more answers (they were 5 %, 9 % and 50 %); ProxSuite (200 iterations, SOLVER_OPTIONS)
-    # fell back on 0 of 16000 steps and is off the list
+    # fell back on 0 of 16000 steps, but the nightly profile then drew soft-limited loops
+    # of open-loop unstable models with move blocking where it claims "primal infeasible"
+    # on feasible QPs (the claim unverified, so the fallback; DAQP and Clarabel solve them)
+    "proxsuite": "'primal infeasible' (unverified) on rare feasible soft-limited QPs (0 of 16000"
+                 " drawn steps; found by the nightly profile with move blocking)",
     "osqp": "a fallback on ~0.03 % of soft-limited closed-loop steps (5 of 16000)",
     "qpsolvers:osqp": "'not found' on ~0.15 % of soft-limited closed-loop steps (23 of 16000)",
     "qpsolvers:proxqp": "'not found' on ~6 % of soft-limited steps (195 of 3200), trivial QPs"

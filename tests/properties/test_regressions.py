@@ -301,3 +301,30 @@ def test_a_horizon_shorter_than_an_inverse_response_can_lock_a_limited_loop():
         inv.assert_offset_free(short, model, reference=1.0)
     assert settling_horizon(model, 0.2) == 3
     inv.assert_offset_free(ofmpc.MPC(model, N=3, Nu=1, Qu=1.0, limits=limits), model, reference=1.0)
+
+
+@pytest.mark.parametrize(
+    "solver", [pytest.param(name, marks=_backend(name)) for name in ("proxsuite",)]
+)
+def test_proxsuite_solves_a_soft_limited_step_of_an_unstable_blocked_loop(solver):
+    """test_backends_agree_with_move_blocking (nightly profile): an open-loop unstable
+    2 x 2 model (a pole near 1.66), blocks (7, 1), soft output limits, an output
+    disturbance from step 1.  ProxSuite reports PROXQP_PRIMAL_INFEASIBLE on the feasible
+    QP of step 1 (its certificate fails the check: unverified, so the fallback); DAQP and
+    Clarabel solve every step."""
+    A = [[[1.6648062070654028, 0.0036645429162446433], [0.0, -0.0862337468270196]],
+         [[0.6948666092983248, 0.0014542035466210902], [0.0, -1.0546489615505358e-10]],
+         [[-8.010688328526544e-30, 1.804683381587917e-22], [0.0, -8.62337480500315e-20]]]
+    B = [[[0.05867053699922925, -0.9061073441216227], [1.1555708757001106, -0.3160339309066564]],
+         [[0.4222910777083807, -0.25780862872831845], [0.06702651157931494, 0.7073099766824713]],
+         [[0.05867053699922925, -1.2994503297644355], [0.06702651157931494, -0.3160339309066564]]]
+    model = ofmpc.ARXModel(A=A, B=B, dt=0.1)
+    limits = ofmpc.Limits(du_min=[-np.inf, -0.05], du_max=[np.inf, 0.05],
+                          u_min=[-np.inf, -0.3967780764757367], u_max=[np.inf, 0.05],
+                          y_min=-0.34224878890231447, y_max=0.05)
+    d_out = np.zeros((3, 2))
+    d_out[1:] = -0.2922487889023145
+    mpc = ofmpc.MPC(model, N=8, Nu=(7, 1), Qy=[1.24595109, 1.0059055], Qu=[1.58522834, 0.05],
+                    limits=limits, solver=solver)
+    traj = ofmpc.simulate(mpc, model, 3, reference=0.0, output_disturbance=d_out)
+    assert "fallback" not in list(traj.path), list(traj.path)
