@@ -39,11 +39,11 @@ def _unit_check() -> ActiveSetCheck:
     return ActiveSetCheck(np.eye(2), np.array([[1.0, 1.0]]), *INF2, np.eye(2))
 
 
-def _certify(check, x, g, l, u, y_box, y_rows):  # noqa: E741
+def _certify(check, x, g, l, u, y_box, y_rows, unit=1.0):  # noqa: E741
     """The certificate's verdict as refine forms its inputs (None: refused)."""
     E = np.concatenate((g, check._ubox, u, check._nlbox, -l))
     gap = E[g.size :] - np.vstack([check.rows, -check.rows]) @ x
-    return certified(check, x, g, E, gap, (y_box, y_rows))
+    return certified(check, x, g, E, gap, (y_box, y_rows), unit)
 
 
 def test_a_right_certificate_is_accepted_as_it_is_with_its_residuals():
@@ -109,6 +109,88 @@ def test_the_scaled_tests_accept_rounding_of_large_data():
     assert _certify(check, far, g, l, u, np.zeros(2), y_row) is None
 
 
+@pytest.mark.parametrize("size", [1.0, 1e3])
+def test_a_row_of_bound_zero_is_judged_at_the_size_of_the_point(size):
+    """A row ``x1 - x2 <= 0`` active at a point of entries ``size``: a solve leaves each
+    entry off by the rounding of the whole point, so the row is judged relative to
+    ``||R_i||_1 max|x|`` (its bound, 0, gives no scale), and never beyond the check's own
+    ``kkt_tol`` relative to ``max(1, |bound|)``."""
+    check = ActiveSetCheck(np.eye(2), np.array([[1.0, -1.0]]), *INF2, np.eye(2))
+    l, u = np.array([-np.inf]), np.array([0.0])  # noqa: E741
+    y_row = np.array([0.5])
+
+    def at(excess):  # the point beyond its row by ``excess``, stationary with y_row
+        x = np.array([size + excess, size])
+        return _certify(check, x, -x - check.rows.T @ y_row, l, u, np.zeros(2), y_row)
+
+    tol = check.tol * ROUNDING  # 1e-12
+    assert at(0.0) is not None
+    assert at(0.5 * tol * 2 * size) is not None  # within rounding of the point's size
+    assert at(4 * tol * 2 * size) is None  # beyond it
+    assert at(2 * check.tol) is None  # beyond the check's own tol: never certified
+
+
+def test_a_point_solved_in_scaled_units_is_judged_at_its_unit():
+    """``unit``: a QP solved in units of ``s`` (scaled_solve) has a point exact at best to
+    ``s`` times the rounding: a row of bound 0 met to 1e-12 s passes with that unit and
+    not without it; beyond the check's own ``kkt_tol`` never."""
+    check = ActiveSetCheck(np.eye(2), np.array([[1.0, -1.0]]), *INF2, np.eye(2))
+    l, u = np.array([-np.inf]), np.array([0.0])  # noqa: E741
+    y_row = np.array([0.5])
+    s = 2.0 ** 9
+    tol = check.tol * ROUNDING
+    for excess, with_unit, without in ((0.5 * tol * s, True, False),
+                                       (4 * tol * s, False, False),
+                                       (2 * check.tol, False, False)):
+        x = np.array([0.25 + excess, 0.25])
+        g = -x - check.rows.T @ y_row
+        assert (_certify(check, x, g, l, u, np.zeros(2), y_row, s) is not None) == with_unit
+        assert (_certify(check, x, g, l, u, np.zeros(2), y_row) is not None) == without
+
+
+@needs_daqp
+def test_scaled_solves_keep_their_multipliers_and_large_data_are_certified(monkeypatch):
+    """A QP of large data is solved in scaled units (``z = s zs``): its multipliers scale
+    as ``z`` and come back with the point, which the certificate then judges at the unit
+    ``s``.  The paper's loop with data of 3e3: the certificate decides every QP step (it
+    decided 26 of 84 when scaled solves lost their multipliers and rows of bound 0 were
+    judged at 1e-12 of their bound)."""
+    from ofmpc import _certificate, _ladder, refine
+
+    S = 3000.0
+    model = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+    lim = ofmpc.Limits(du_min=-0.5 * S, du_max=0.5 * S, u_min=-1.0 * S, u_max=2.5 * S)
+    mpc = ofmpc.MPC(model, N=10, Nu=10, Qy=1.0, Qu=0.1, limits=lim, solver="daqp")
+    calls, solves = [], []
+    real, solve = _certificate.certified, _ladder.scaled_solve
+
+    def spy(*a):
+        out = real(*a)
+        calls.append(out is not None)
+        return out
+
+    def scaled(backend, ws, warm, budget):
+        res, unit = solve(backend, ws, warm, budget)
+        if unit != 1.0:
+            D = ws.data
+            kkt = D.H @ res.x + ws.g + D.C.T @ res.y_rows + res.y_box
+            solves.append((unit, float(np.abs(kkt).max()), float(np.abs(ws.g).max())))
+        return res, unit
+
+    monkeypatch.setattr(refine, "certified", spy)
+    monkeypatch.setattr(_ladder, "scaled_solve", scaled)
+    y1 = y2 = u1 = u2 = 0.0
+    paths = []
+    for k in range(400):
+        y = 0.0047 * u1 + 0.0044 * u2 + 1.81 * y1 - 0.82 * y2
+        u = float(mpc.step(y, S * (1.0 if (k // 100) % 2 == 0 else -0.5))[0])
+        paths.append(mpc.last.path)
+        u2, u1, y2, y1 = u1, u, y1, y
+    qp = paths.count("qp")
+    assert qp > 50 and len(calls) == qp and all(calls)
+    assert solves and all(unit > 1e3 and kkt <= 1e-9 * gmax for unit, kkt, gmax in solves)
+
+
 def test_multipliers_of_the_wrong_shape_or_none_are_no_certificate():
     check = _unit_check()
     assert _certify(check, X, G, L1, U1, None, Y_ROW) is None
@@ -168,8 +250,12 @@ def test_an_inexact_solver_s_point_is_never_certified_off_the_optimum(seed, nz, 
 def test_closed_loops_with_certificates_move_as_the_general_way(s):
     """Drawn by the harness: the loop with certificates and the one without (maps and the
     general way) take the same paths and moves (1e-9), and the certificate decides most
-    of the QP steps."""
+    of the QP steps.  The two plans of a step agree to rounding, so the loops may part
+    where a fast-path decision is at a limit to rounding (the exact test's margin within
+    1e-9): they are compared up to there."""
     from ofmpc import _certificate
+    from ofmpc.testing import oracle
+    from ofmpc.testing._runs import run
 
     runs = []
     for cert in (True, False):
@@ -185,15 +271,20 @@ def test_closed_loops_with_certificates_move_as_the_general_way(s):
             return out
         try:
             _certificate_module_patch(spy)
-            tr = simulate(mpc, s.plant, s.steps, **s.signals)
+            _, recs = run(mpc, s.plant, s.steps, **s.signals)
         finally:
             _certificate_module_patch(real)
-        runs.append((np.asarray(tr.u), [str(p) for p in tr.path], calls))
-    (u_a, p_a, calls), (u_b, p_b, none) = runs
+        runs.append((mpc, recs, calls))
+    (mpc, rec_a, calls), (_, rec_b, none) = runs
     assert not none  # without certificates it is never asked
-    assert p_a == p_b
-    np.testing.assert_allclose(u_a, u_b, rtol=0, atol=1e-9 * max(1.0, np.abs(u_b).max()))
-    qp = p_a.count("qp")
+    paths = [(a.info.path, b.info.path) for a, b in zip(rec_a, rec_b, strict=True)]
+    k = next((i for i, (a, b) in enumerate(paths) if a != b), len(paths))
+    if k < len(paths):  # one loop took the fast path: its test was at a limit to rounding
+        fast = rec_a[k] if paths[k][0] == "fast" else rec_b[k]
+        assert "fast" in paths[k] and abs(oracle.fast_path_margin(mpc, fast.info)) <= 1e-9, paths[k]
+    u_a, u_b = (np.array([r.u for r in recs[:k]]).reshape(k, -1) for recs in (rec_a, rec_b))
+    np.testing.assert_allclose(u_a, u_b, rtol=0, atol=1e-9 * max(1.0, np.abs(u_b).max(initial=0)))
+    qp = sum(r.info.path == "qp" for r in rec_a)
     assert len(calls) >= qp and (qp == 0 or sum(calls) >= 0.8 * qp)
 
 

@@ -215,7 +215,9 @@ def test_the_ladder_hands_the_check_the_step_s_deadline(monkeypatch, paper_model
     real = ActiveSetCheck.refine
 
     def refine(self, *a):
-        seen.append(a[-1])
+        x, g, l, u, duals, certify, deadline, unit = a  # noqa: E741
+        assert unit == 1.0  # (data of order one: solved unscaled)
+        seen.append(deadline)
         return real(self, *a)
 
     monkeypatch.setattr(ActiveSetCheck, "refine", refine)

@@ -41,13 +41,14 @@ PAPER = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
 
 # -- the mutants ------------------------------------------------------------------------
 def _no_verification(mp: pytest.MonkeyPatch) -> None:
-    def accept(self, x, g, l, u, duals=None, certify=True, deadline=None):  # noqa: E741
+    def accept(self, x, g, l, u, duals=None, certify=True, deadline=None,  # noqa: E741
+               unit=1.0):
         return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
     mp.setattr(ActiveSetCheck, "refine", accept)
 
 
 def _certificate_accepts_every_point(mp: pytest.MonkeyPatch) -> None:
-    def accept(check, x, g, E, gap, duals):
+    def accept(check, x, g, E, gap, duals, unit=1.0):
         return Verdict(x.copy(), True, "", 0.0, 0.0, 0.0, 0, 0, 0.0)
     mp.setattr(refine, "certified", accept)  # the solver's multipliers taken on trust
 

@@ -11,10 +11,18 @@ where it is the optimum to rounding), each first applied unscaled (every scale i
 1, so passing unscaled passes the scaled test):
 
 * primal: every row within ``tol`` of its bounds (``gap = [hi - r; r - lo] >= -tol``;
-  where that fails, each row relative to ``max(1, |bound|)``);
+  where that fails, each row within ``tol`` relative to its rounding scale ``max(1,
+  |bound|, ||R_i||_1 max|x|, s)``: the size of its bound and of its terms at the size of
+  the point (a solve leaves each entry off by the rounding of the whole point), and the
+  unit ``s`` of a QP solved in scaled units (:func:`ofmpc._ladder.scaled_solve`), whose
+  point is exact at best to ``s`` times the rounding -- rows of bound 0 of data of 3e2
+  and 3e3 were met to 2e-12 and 3.4e-12, and scaled by ``max(1, |bound|)`` alone the test
+  refused DAQP's points of such data on up to half the QP steps, sending them the general
+  way; never beyond the check's own ``kkt_tol`` relative to ``max(1, |bound|)``);
 * dual signs and complementarity in one test: a multiplier ``> 0`` only where its row is
   on its upper bound within ``tol``, ``< 0`` only on its lower one (an equality row takes
-  either sign); so every row off its bound has a multiplier of exactly zero;
+  either sign; scaled as the primal test); so every row off its bound has a multiplier of
+  exactly zero;
 * stationarity: ``||H x + g + C^T y||_2 <= tol``, and where that fails, each equation
   within ``tol`` of the size of its own terms, ``max(1, |g_i| + (|H| |x| + |R^T| |y|)_i)``
   (a scale common to all equations, such as ``max|g|``, passed OSQP's point 1.3e-3 off in
@@ -34,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._activeset import ROUNDING, Verdict, _Map
+from ._activeset import _MAX, ROUNDING, Verdict, _Map
 from ._eqsolve import stationarity
 
 if TYPE_CHECKING:
@@ -65,11 +73,11 @@ def certifier(H: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray,
-              gap: np.ndarray, duals: tuple[Any, Any]) -> Verdict | None:
+              gap: np.ndarray, duals: tuple[Any, Any], unit: float = 1.0) -> Verdict | None:
     """The verdict on ``x`` by the solver's multipliers ``duals``, or None (module docstring).
 
     ``E = [g; hi; -lo]`` and ``gap = [hi - R x; R x - lo]`` (flat) as
-    :meth:`ActiveSetCheck.refine` formed them.
+    :meth:`ActiveSetCheck.refine` formed them; ``unit``: the scale ``x`` was solved in.
     """
     y_box, y_rows = duals
     if type(y_box) is not np.ndarray or type(y_rows) is not np.ndarray:
@@ -78,8 +86,11 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
     if y_box.shape != (nz,) or y_rows.shape != (check.rows.shape[0] - nb,):
         return None
     tol = check.tol * ROUNDING
-    if gap.size and not gap[gap.argmin()] >= -tol and not _Map._primal(E, gap) <= tol:
-        return None  # (NaN fails)
+    scale = None  # each row's rounding scale, formed only where the unscaled test fails
+    if gap.size and not gap[gap.argmin()] >= -tol:
+        scale = _row_scale(check, E, x, unit)
+        if not _MAX(-gap / scale, initial=0.0) <= tol or not _Map._primal(E, gap) <= check.tol:
+            return None  # (NaN fails)
     xy = np.concatenate((x, y_box, y_rows) if nb == nz else (x, y_box.take(check._box), y_rows))
     M, stacked = check._cert
     out = M.dot(xy)
@@ -91,14 +102,33 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
     side = y2 > 0.0
     on = gap[side]  # the gap of each multiplier's own side
     if on.size and not on[on.argmax()] <= tol:
-        on = on / np.clip(np.abs(E[nz:][side]), 1.0, 1e300)  # (inf / 1e300: refused)
-        if not on[on.argmax()] <= tol:
-            return None
+        if scale is None:
+            scale = _row_scale(check, E, x, unit)
+        if not _MAX(on / scale[side], initial=0.0) <= tol or not _MAX(
+                on / np.clip(np.abs(E[nz:][side]), 1.0, 1e300), initial=0.0) <= check.tol:
+            return None  # (inf / 1e300: refused)
     grad = out[:nz]
     grad += g
     if not grad.dot(grad) <= tol * tol and not _stationarity(check, x, g, xy) <= tol:
         return None
     return Verdict._lazy(x.copy(), None, None, (_residuals, check, E, gap, xy))
+
+
+def _row_scale(check: ActiveSetCheck, E: np.ndarray, x: np.ndarray,
+               unit: float) -> np.ndarray:
+    """Each row's rounding scale in ``gap = [hi - R x; R x - lo]``.
+
+    ``max(1, |bound|, ||R_i||_1 max|x|, unit)`` (``E = [g; hi; -lo]``): the size of the
+    row's bound, of its terms were each entry of ``x`` as large as the largest (a solve
+    leaves each entry off by the rounding of the whole point, not of itself: a row of
+    moves summing to 1e-12, of data of 3e2, was met to 2e-12), and the unit the point was
+    solved in (a point solved in units of ``s``, :func:`ofmpc._ladder.scaled_solve`, is
+    exact at best to ``s`` times the rounding).  At an infinite bound ``1e300`` (a
+    finite gap there is refused).
+    """
+    xmax = float(_MAX(np.abs(x), initial=0.0))
+    size = np.maximum(np.abs(E[x.size :]), check._row_norms * xmax)
+    return np.clip(size, max(1.0, unit), 1e300)
 
 
 def _stationarity(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray,

@@ -95,8 +95,7 @@ def _multipliers(Y: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _on_independent_rows(Y: np.ndarray, S: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """The solve ``rhs -> lam`` of ``S lam = rhs`` (``S = Y^T Y``) on the independent
-    columns of ``Y`` only.
+    """The solve ``rhs -> lam`` of ``S lam = rhs`` (``S = Y^T Y``) on ``Y``'s independent columns.
 
     Independent by a pivoted QR (``|R_ii| > 1e-10 |R_00|``; LAPACK's ``dgeqp3``, which
     ``scipy.linalg.qr(pivoting=True)`` calls, without that wrapper's 60-400 us); the rest

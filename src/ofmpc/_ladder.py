@@ -119,14 +119,15 @@ class QPSteps:
                 warm = None
                 if self._options["warm_start"] and backend.supports_warm_start:
                     warm = self._warm(D.nz, D.nv)
-                res = scaled_solve(backend, ws, warm, budget)
+                res, unit = scaled_solve(backend, ws, warm, budget)
                 certify = backend.exact_duals
                 if time_limit is None:
-                    verdict, status, why, iterations, seconds, x = _verify(rung, res, certify)
+                    verdict, status, why, iterations, seconds, x = _verify(rung, res, certify,
+                                                                           None, unit)
                 else:  # the reserve for the check: a running mean of its cost, doubled
                     t_check = time.perf_counter()
                     verdict, status, why, iterations, seconds, x = _verify(
-                        rung, res, certify, t0 + time_limit)
+                        rung, res, certify, t0 + time_limit, unit)
                     self._reserve = 0.8 * self._reserve + 0.4 * (time.perf_counter() - t_check)
                 solve_time += seconds
                 if verdict is None:
@@ -209,7 +210,7 @@ class QPSteps:
 
 
 def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool,
-            deadline: float | None = None) -> tuple[Any, ...]:
+            deadline: float | None = None, unit: float = 1.0) -> tuple[Any, ...]:
     """Judge the solver's answer ``res``: ``(verdict, status, text, iterations, seconds, x)``.
 
     ``res``: a :class:`Solution`, or the tuple of a finite OPTIMAL / INACCURATE point
@@ -218,7 +219,7 @@ def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool,
     report and why; ``x`` is the point judged (the rejected point of a failure).
     ``certify``: the solver's multipliers are tried as a certificate first; ``deadline``
     (``perf_counter`` seconds): the end of the step's time budget, which the check's own
-    solve does not run past.
+    solve does not run past; ``unit``: the scale the QP was solved in (:func:`scaled_solve`).
     """
     if type(res) is tuple:
         x, _, raw, iterations, seconds, y_box, y_rows = res
@@ -238,7 +239,7 @@ def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool,
                     iterations, seconds, x)
         y_box, y_rows = sol.y_box, sol.y_rows
     ws = rung.workspace
-    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (y_box, y_rows), certify, deadline)
+    verdict = rung.check.refine(x, ws.g, ws.l, ws.u, (y_box, y_rows), certify, deadline, unit)
     if not verdict.ok:
         return (None, status, f"{raw}; optimality check: {verdict.reason}", iterations,
                 seconds, x)
@@ -246,27 +247,35 @@ def _verify(rung: Rung, res: Solution | tuple[Any, ...], certify: bool,
 
 
 def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
-                 budget: float | None) -> Solution | tuple[Any, ...]:
+                 budget: float | None) -> tuple[Solution | tuple[Any, ...], float]:
     """Solve this step's QP, in scaled units when its data are large.
 
     With ``z = s zs`` the QP ``min 1/2 z'Hz + g'z, l <= Cz <= u, lb <= z <= ub`` is
     ``s^2`` times ``min 1/2 zs'H zs + (g/s)'zs`` with the bounds divided by ``s``: the same
-    problem, whose vectors are of order one for ``s`` the size of the data.  ``s`` is a
-    power of two, so the scaling is exact in floating point.  Solvers misjudged feasible
+    problem, whose vectors are of order one for ``s`` the size of the data (its multipliers
+    ``s`` times smaller).  ``s`` is a power of two, so the scaling is exact in floating
+    point.  Solvers misjudged feasible
     QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
     them.  The point (and a stopped solve's last iterate) comes back in the QP's units.
     Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
+    Returns the answer and ``s`` (1.0 unscaled): the point is exact at best to ``s`` times
+    the rounding (the optimality check's certificate allows for it).
     """
     D = ws.data
     if not ws.exceeds(SCALE_FROM):  # the vectors are the library's own: the trusted entry
-        return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget)
+        return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget), 1.0
     s = 2.0 ** math.frexp(ws.data_scale())[1]
     sol = backend.solve_trusted(ws.g / s, ws.l / s, ws.u / s, D.lb / s, D.ub / s,
                                 None if warm is None else warm / s, budget)
     cand = None if sol.candidate is None else sol.candidate * s
+    # its KKT conditions times s are the QP's: the multipliers scale as z (exactly), so
+    # an active-set solver's duals still certify the point (mpc.qp.exact_duals)
+    y_rows = None if sol.y_rows is None else sol.y_rows * s
+    y_box = None if sol.y_box is None else sol.y_box * s
     return Solution(x=sol.x * s, status=sol.status,
                     raw_status=f"{sol.raw_status} (scaled 1/{s:g})",
-                    iterations=sol.iterations, solve_time=sol.solve_time, candidate=cand)
+                    iterations=sol.iterations, solve_time=sol.solve_time, y_rows=y_rows,
+                    y_box=y_box, candidate=cand), s
 
 
 def _failed(status: Status, failures: list[str], point: np.ndarray | None) -> Solution:

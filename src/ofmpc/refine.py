@@ -145,6 +145,9 @@ class ActiveSetCheck:
         self._cert = certifier(H, self.rows)
         # (H, |H|, R, |R|): the stationarity residual and its per-equation scale
         self._terms = (H, np.abs(H), self.rows, np.abs(self.rows))
+        # ||R_i||_1 of each row of gap = [hi - R x; R x - lo] (the certificate's scale)
+        norms = np.abs(self.rows).sum(axis=1)
+        self._row_norms = np.concatenate((norms, norms))
         self._maps: dict[bytes, _Map | None] = {}
         self._seen: dict[bytes, int] = {}  # active sets met, before a map is made
         self._map_bytes = 0
@@ -155,7 +158,7 @@ class ActiveSetCheck:
 
     def refine(self, x: np.ndarray, g: np.ndarray, l: np.ndarray, u: np.ndarray,
                duals: tuple[Any, Any] | None = None, certify: bool = True,
-               deadline: float | None = None) -> Verdict:
+               deadline: float | None = None, unit: float = 1.0) -> Verdict:
         """Refine the solver's point ``x`` on its active set and verify the KKT conditions.
 
         ``duals``: the solver's multipliers ``(y_box, y_rows)`` of the bounds and the rows
@@ -165,7 +168,9 @@ class ActiveSetCheck:
         ``certify``, they are checked as a certificate (:mod:`ofmpc._certificate`; the
         controller passes its backend's :attr:`~ofmpc.solvers.Backend.exact_duals`).
         ``deadline`` (``time.perf_counter()`` seconds, or None): the check's own solve
-        (step 6) gives up there (the step's time budget).
+        (step 6) gives up there (the step's time budget).  ``unit``: the scale ``x`` was
+        solved in (a power of two; ``x`` is exact at best to ``unit`` times the rounding,
+        which the certificate allows for).
 
         The equality-constrained optimum on an active set is an affine map of ``(g, d)``
         (``d`` the active bounds); the map of each active set met is computed once and
@@ -180,7 +185,7 @@ class ActiveSetCheck:
         else:
             gap = sb - self._Rs.dot(x)
         if certify and duals is not None and self.use_certificates:
-            verdict = certified(self, x, g, E, gap, duals)
+            verdict = certified(self, x, g, E, gap, duals, unit)
             if verdict is not None:
                 return verdict
         sb, gap = sb.reshape(2, -1), gap.reshape(2, -1)

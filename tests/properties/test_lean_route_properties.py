@@ -24,17 +24,6 @@ from .conftest import examples, needs_qp
 ALL_LIMITS = ("du", "u", "y")
 
 
-def _exact_margin(mpc, info) -> float:
-    """``max(W v + E h - c)`` of the exact unconstrained plan of ``info``'s step, scaled."""
-    fp = mpc.fastpath
-    if not fp.c.size:
-        return -np.inf
-    v = oracle.lstsq_plan(info.data, info.history, info.reference)
-    h = info.history
-    lhs = fp.W @ v + fp.E @ h
-    return float(np.max((lhs - fp.c) / np.maximum(1.0, np.abs(fp.c))))
-
-
 def _agree(s) -> None:
     lean = s.mpc()
     traj, rec = run(lean, s.plant, s.steps, **s.signals)
@@ -48,11 +37,11 @@ def _agree(s) -> None:
             v = oracle.lstsq_plan(ia.data, ia.history, ia.reference)
             np.testing.assert_allclose(ia.z[: v.size], v, rtol=1e-8, atol=1e-8)
         if ia.path != ib.path:  # only where the exact test is at a limit to rounding
-            assert abs(_exact_margin(lean, ia)) <= 1e-9, (a.k, ia.path, ib.path)
+            assert abs(oracle.fast_path_margin(lean, ia)) <= 1e-9, (a.k, ia.path, ib.path)
         elif ia.path == "fast":
-            assert _exact_margin(lean, ia) <= 1e-9, a.k
+            assert oracle.fast_path_margin(lean, ia) <= 1e-9, a.k
         elif ia.path == "qp":
-            assert _exact_margin(lean, ia) > -1e-9, a.k
+            assert oracle.fast_path_margin(lean, ia) > -1e-9, a.k
 
 
 @examples(15)

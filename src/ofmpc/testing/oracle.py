@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["free_response", "qp_vectors", "rhs", "lstsq_plan"]
+__all__ = ["fast_path_margin", "free_response", "lstsq_plan", "qp_vectors", "rhs"]
 
 
 def free_response(data: Any, h: np.ndarray) -> np.ndarray:
@@ -49,3 +49,20 @@ def lstsq_plan(data: Any, h: np.ndarray, w: np.ndarray) -> np.ndarray:
     """The unconstrained plan by a plain least squares of ``A_v v = b`` (numpy's lstsq)."""
     b = rhs(data, free_response(data, h), w)
     return np.linalg.lstsq(data.A_v, b, rcond=None)[0]
+
+
+def fast_path_margin(mpc: Any, info: Any) -> float:
+    """How far the exact unconstrained plan of ``info``'s step is from missing a limit.
+
+    ``max((W v + E h - c) / max(1, |c|))`` over the fast-path rows of ``mpc.fastpath``,
+    with ``v`` the plain least-squares plan (:func:`lstsq_plan`) of the step's data: at
+    most 0 where the fast path's plan meets every limit, positive where it misses one
+    (``-inf`` without rows).  Two runs whose plans agree to rounding may take different
+    paths only where this is within rounding of 0.
+    """
+    fp = mpc.fastpath
+    if not fp.c.size:
+        return -np.inf
+    h = info.history
+    v = lstsq_plan(info.data, h, info.reference)
+    return float(np.max((fp.W @ v + fp.E @ h - fp.c) / np.maximum(1.0, np.abs(fp.c))))
