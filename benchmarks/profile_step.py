@@ -2,7 +2,7 @@
 
 Runs a scenario's closed loop with the controller's internal calls wrapped by timers (the
 layers of DESIGN.md: ``FastPath.plan`` / ``meets_limits``, ``StepWorkspace.fill`` /
-``data_scale`` / ``violation``, ``ProblemData.first_move_bounds``, the backend's
+``exceeds`` / ``data_scale`` / ``violation``, ``ProblemData.first_move_bounds``, the backend's
 ``solve_trusted`` / ``solve_lean``, the optimality check ``refine``, ``MPC._shifted``,
 ``Predictor.measure`` / ``push_input``, ``MPC._plan_of`` and the SISO float route
 ``MPC._step1`` as wholes), then prints the median of each part over the steps of each
@@ -36,7 +36,8 @@ PARTS = (
     ("problem", "first_move_bounds", "recovery test first_move_bounds"),
     ("qp", "solve_trusted", "backend solve_trusted (the library's own vectors)"),
     ("qp", "solve_lean", "backend solve_lean (the ladder's: a usable point as a tuple)"),
-    ("workspace", "data_scale", "data scale of the QP (scaled solve or not)"),
+    ("workspace", "exceeds", "scaled solve or not (the bound, else the data scale)"),
+    ("workspace", "data_scale", "data scale of the QP (where the bound does not decide)"),
     ("check", "refine", "optimality check refine (KKT on the active set)"),
     ("workspace", "violation", "verification violation(x)"),
     ("mpc", "_shifted", "shifted plan (warm start)"),

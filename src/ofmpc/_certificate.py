@@ -8,7 +8,8 @@ and multipliers ``y = (y_box, y_rows)`` (the convention of :mod:`ofmpc.solvers.k
 general way (the module docstring of :mod:`ofmpc.refine`) at rounding level,
 ``tol = ROUNDING kkt_tol`` (1e-12 by default: the solver's point is taken as it is only
 where it is the optimum to rounding), each first applied unscaled (every scale is at least
-1, so passing unscaled passes the scaled test):
+1, so passing unscaled passes the scaled test; for a point solved in units of ``s``, the
+primal and complementarity tests at ``min(s tol, kkt_tol)``, which passes both theirs):
 
 * primal: every row within ``tol`` of its bounds (``gap = [hi - r; r - lo] >= -tol``;
   where that fails, each row within ``tol`` relative to its rounding scale ``max(1,
@@ -86,8 +87,11 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
     if y_box.shape != (nz,) or y_rows.shape != (check.rows.shape[0] - nb,):
         return None
     tol = check.tol * ROUNDING
-    scale = None  # each row's rounding scale, formed only where the unscaled test fails
-    if gap.size and not gap[gap.argmin()] >= -tol:
+    # every row's rounding scale is at least max(1, unit), the general way's at least 1: a
+    # row within `first` passes both, so the scales are formed only where one is not
+    first = min(tol * unit, check.tol) if unit > 1.0 else tol
+    scale = None
+    if gap.size and not gap[gap.argmin()] >= -first:
         scale = _row_scale(check, E, x, unit)
         if not _MAX(-gap / scale, initial=0.0) <= tol or not _Map._primal(E, gap) <= check.tol:
             return None  # (NaN fails)
@@ -101,7 +105,7 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
         y2 = np.concatenate((y, np.negative(y)))
     side = y2 > 0.0
     on = gap[side]  # the gap of each multiplier's own side
-    if on.size and not on[on.argmax()] <= tol:
+    if on.size and not on[on.argmax()] <= first:
         if scale is None:
             scale = _row_scale(check, E, x, unit)
         if not _MAX(on / scale[side], initial=0.0) <= tol or not _MAX(
