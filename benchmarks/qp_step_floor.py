@@ -51,7 +51,7 @@ def main() -> None:
         model = daqp.Model()
         bu, bl = np.concatenate([P.ub, P.u0]), np.concatenate([P.lb, P.l0])
         model.setup(P.H.copy(), P.g0.copy(), P.C.copy(), bu.copy(), bl.copy())
-        model.settings = {"primal_tol": 1e-9, "dual_tol": 1e-12, "iter_limit": 10000}
+        model.settings = {"primal_tol": 1e-11, "dual_tol": 1e-12, "iter_limit": 10000}
         R = np.vstack([np.eye(nz), P.C])
         M = np.hstack([P.H, R.T])
         hi, lo = bu.copy(), bl.copy()

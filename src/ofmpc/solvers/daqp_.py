@@ -75,7 +75,12 @@ class DAQPBackend(Backend):
         :meth:`solve` overrides it for one call.
     primal_tol, dual_tol
         DAQP's feasibility tolerances (its defaults are 1e-6 and 1e-12; the primal one is
-        tightened to 1e-9 here so that limits are met to solver precision).
+        tightened to 1e-11 here, so that limits are met to solver precision and the
+        optimality check's certificate takes DAQP's point as it is: at 1e-9 DAQP left a
+        row of a degenerate vertex 1.7e-10 off, which the check then solved on its own at
+        0.2-1 ms, on 1-3 of ~380 QP steps of the bench scenarios and up to 46 with data of
+        3e2; at 1e-11 none, with the same iterations, on the bench scenarios at data
+        scales 1, 3e2 and 3e3 and on 800 drawn loops).
     eta_prox
         DAQP's tolerance of the proximal-point iterations it runs on a singular ``H``
         (only then): at its default (-1) it stopped after one outer iteration with the
@@ -93,7 +98,7 @@ class DAQPBackend(Backend):
     default_options = {
         "max_iter": 10000,
         "time_limit": DEFAULT_TIME_LIMIT,
-        "primal_tol": 1e-9,
+        "primal_tol": 1e-11,
         "dual_tol": 1e-12,
         "eta_prox": 1e-10,
     }
