@@ -254,9 +254,9 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     ``s^2`` times ``min 1/2 zs'H zs + (g/s)'zs`` with the bounds divided by ``s``: the same
     problem, whose vectors are of order one for ``s`` the size of the data (its multipliers
     ``s`` times smaller).  ``s`` is a power of two, so the scaling is exact in floating
-    point.  Solvers misjudged feasible
-    QPs built from data of 1e8 and more (Clarabel: every step failed); scaled, they solve
-    them.  The point (and a stopped solve's last iterate) comes back in the QP's units.
+    point.  Solvers misjudged feasible QPs built from data of 1e8 and more (Clarabel:
+    every step failed); scaled, they solve them.  The point (and a stopped solve's last
+    iterate) and the multipliers come back in the QP's units.
     Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
     Returns the answer and ``s`` (1.0 unscaled): the point is exact at best to ``s`` times
     the rounding (the optimality check's certificate allows for it).
