@@ -80,7 +80,7 @@ class DAQPBackend(Backend):
         row of a degenerate vertex 1.7e-10 off, which the check then solved on its own at
         0.2-1 ms, on 1-3 of ~380 QP steps of the bench scenarios and up to 46 with data of
         3e2; at 1e-11 none, with the same iterations, on the bench scenarios at data
-        scales 1, 3e2 and 3e3 and on 800 drawn loops).
+        scales 1, 3e2 and 3e3 and on 950 drawn loops).
     eta_prox
         DAQP's tolerance of the proximal-point iterations it runs on a singular ``H``
         (only then): at its default (-1) it stopped after one outer iteration with the
