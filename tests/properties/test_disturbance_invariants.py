@@ -520,3 +520,30 @@ def test_qpsolvers_clarabel_agrees_inside_a_rate_limit():
     s = _clarabel_inside_a_rate_limit()
     inv.assert_backends_agree(s.mpc(), ["daqp", "qpsolvers:clarabel"], s.plant, 40,
                               **s.signals)
+
+
+# Found by the nightly profile (test_limits_hold_with_measured_disturbances): a 1 x 2 loop,
+# N = 2, Nu = 1, the first input limited, the second free and of the wrong sign in the model
+# (-0.055 where the plant has +0.038), a measured disturbance from step 1.  Once the first
+# input rests on its limit the loop diverges on the second; after ~70 steps its output is
+# beyond the controller's data range (1e9), which step() refuses, and the harness failed
+# the property with that MeasurementError.  The limits are a property of the steps the
+# controller takes: the harness now checks them up to there and says so.
+@needs_qp
+def test_limits_are_checked_up_to_where_a_diverging_loop_leaves_the_data_range():
+    from ofmpc import ARXModel, Limits
+
+    model = ARXModel(A=[[[0.0]]], B=[[[0.49694186733680945, -0.055215763037423274]]],
+                     Bv=[[[-1.0]]])
+    plant = ARXModel(A=[[[0.0]]], B=[[[0.49694186733680945, 0.03796083708822849]]],
+                     Bv=[[[-1.0]]])
+    limits = Limits(du_min=[-1.0, -np.inf], du_max=[1.0, np.inf], u_min=[-1.0, -np.inf],
+                    u_max=[2.5006335866393643, np.inf], y_min=-0.5, y_max=0.5)
+    mpc = MPC(model, N=2, Nu=1, Qy=1.0, Qu=0.0625, limits=limits, solver="daqp")
+    v = np.ones((80, 1))
+    v[0] = 0.0
+    report = inv.assert_limits_respected(mpc, plant, 80, reference=0.0, measured_disturbance=v)
+    assert 10 < report.steps < 80 and "diverged" in report.notes[0]
+    u = report.trajectory.u
+    assert np.abs(u[:, 1]).max() > 1e6  # it did diverge, on the free input
+    assert u[:, 0].max() <= limits.u_max[0] and np.abs(np.diff(u[:, 0])).max() <= 1.0 + 1e-12

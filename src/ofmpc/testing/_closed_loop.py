@@ -66,6 +66,12 @@ def assert_limits_respected(
 
     ``measured_disturbance`` (as for :func:`ofmpc.simulate`) drives a plant's disturbance
     inputs and the controller's ``v``; the predictions checked then include it.
+
+    A loop that diverges out of the controller's data range (a constrained loop of a
+    mismatched plant can: an input on its limit leaves the others to a model whose gain
+    may have the wrong sign) is checked on the steps before (``Report.steps`` is fewer
+    than ``steps`` and ``Report.notes`` says so): the controller refuses such data, and
+    the limits are a property of the steps it takes.
     """
     if mpc.limits is None:
         raise ValueError("assert_limits_respected: the controller has no limits")
@@ -73,8 +79,12 @@ def assert_limits_respected(
     plant = mpc.model if plant is None else plant
     sig = _signals(reference, input_disturbance, output_disturbance, measured_disturbance,
                    noise=noise, seed=seed)
-    traj, recs = run(mpc, plant, steps, **sig)
+    traj, recs = run(mpc, plant, steps, stop_beyond_range=True, **sig)
     report = Report(steps=len(recs), trajectory=traj)
+    if len(recs) < steps:
+        report.notes.append(f"the loop diverged out of the controller's data range (its "
+                            f"output, or an input beyond its plausibility window) at step "
+                            f"{len(recs)}: the limits were checked on the steps before")
     for r in recs:
         info = r.info
         where = f"step {r.k} ({info.path}, {info.backend}, status {info.status.value})"

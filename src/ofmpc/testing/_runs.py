@@ -81,12 +81,27 @@ class StepRecord:
         return {key: value for key, value in out.items() if value is not None}
 
 
-class Recorder:
-    """Wraps a controller for :func:`ofmpc.simulate` and keeps every step's record."""
+class _BeyondRange(Exception):
+    """The plant's output left the controller's data range before step ``k``."""
 
-    def __init__(self, mpc: MPC) -> None:
+    def __init__(self, k: int) -> None:
+        super().__init__(k)
+        self.k = k
+
+
+class Recorder:
+    """Wraps a controller for :func:`ofmpc.simulate` and keeps every step's record.
+
+    ``stop_beyond_range``: a measurement beyond the controller's ``data_range``, or an
+    input beyond its plausibility window (data its ``step`` would refuse with a
+    ``MeasurementError``, as measurement or as ``u_applied`` of a replay), ends the run
+    (:func:`run`).
+    """
+
+    def __init__(self, mpc: MPC, stop_beyond_range: bool = False) -> None:
         self.mpc = mpc
         self.records: list[StepRecord] = []
+        self._range = (mpc._options["data_range"], *mpc._u_window) if stop_beyond_range else None
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.mpc, name)
@@ -99,9 +114,11 @@ class Recorder:
         self.mpc.reset(*args, **kwargs)
 
     def step(self, y: Any, w: Any, **kwargs: Any) -> np.ndarray:
+        y_arr = np.array(y, dtype=float, ndmin=1)
+        if self._range is not None and not np.abs(y_arr).max() <= self._range[0]:
+            raise _BeyondRange(len(self.records))
         u_prev = self.mpc.u_prev
         u = self.mpc.step(y, w, **kwargs)
-        y_arr = np.array(y, dtype=float, ndmin=1)
         info = self.mpc.last
         assert info is not None  # set by every step
         v, v_preview = (kwargs.get(key) for key in ("v", "v_preview"))
@@ -110,17 +127,29 @@ class Recorder:
                        None if v is None else np.array(v, dtype=float, copy=True),
                        None if v_preview is None else np.array(v_preview, dtype=float))
         )
+        if self._range is not None and not ((u >= self._range[1]) & (u <= self._range[2])).all():
+            raise _BeyondRange(len(self.records))  # the next step's u_(k-1): this one is the last
         return u
 
 
-def run(mpc: MPC, plant: Any, steps: int, **signals: Any) -> tuple[Trajectory, list[StepRecord]]:
+def run(mpc: MPC, plant: Any, steps: int, *, stop_beyond_range: bool = False,
+        **signals: Any) -> tuple[Trajectory, list[StepRecord]]:
     """``ofmpc.simulate`` with every step recorded.
 
     ``signals`` go to :func:`~ofmpc.simulate` (a ``measured_disturbance`` drives the
     plant's disturbance inputs and, for a model with ``Bv``, the controller's ``v``).
+    ``stop_beyond_range``: a loop whose plant output leaves the controller's data range or
+    whose input leaves its plausibility window (a diverging loop: data ``step`` would
+    refuse) is the run up to there, shorter than ``steps`` (run again for that many
+    steps: the same records).
     """
-    rec = Recorder(mpc)
-    traj = simulate(rec, plant, steps, hold_last=True, **signals)
+    rec = Recorder(mpc, stop_beyond_range)
+    try:
+        traj = simulate(rec, plant, steps, hold_last=True, **signals)
+    except _BeyondRange as stop:
+        if not stop.k:
+            raise
+        return run(mpc, plant, stop.k, **signals)
     return traj, rec.records
 
 
