@@ -84,7 +84,13 @@ def test_offset_free_catches_a_predictor_not_anchored_on_y_k(monkeypatch):
 @examples(8)
 @given(sts.scenarios(form="positional", constant_signals=True))
 def test_offset_free_catches_the_positional_form_on_generated_loops(s):
-    assume(np.max(np.abs(s.reference)) > 0.2)
+    """The positional form's weight on ``u`` itself leaves an offset that grows with the
+    input the steady state needs; where that input is 0 (found by the nightly profile:
+    a reference of 0.25 met by an output disturbance of 0.25) there is none to catch."""
+    from ofmpc.testing.analysis import steady_state_input
+
+    u_ss = steady_state_input(s.plant, s.reference, s.input_disturbance, s.output_disturbance)
+    assume(np.max(np.abs(u_ss)) > 0.2)
     with pytest.raises(AssertionError, match="offset-free tracking failed"):
         inv.assert_offset_free(s.mpc(), s.plant, **s.signals)
 
