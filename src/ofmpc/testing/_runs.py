@@ -82,7 +82,7 @@ class StepRecord:
 
 
 class _BeyondRange(Exception):
-    """The plant's output left the controller's data range before step ``k``."""
+    """The loop left the controller's data range at step ``k`` (an output, or an input)."""
 
     def __init__(self, k: int) -> None:
         super().__init__(k)
