@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..solvers.solution import QPData
+from ..testing import oracle
 from .bare import (  # noqa: F401  (re-exported: floor.BARE, floor.BareDAQP, ... as before)
     BARE,
     BareClarabel,
@@ -73,6 +74,19 @@ def bare_options(native: str, backend_name: str, options: Mapping[str, Any]) -> 
 
         return dict(get_backend(BARE[native].backend).options)
     return dict(options)
+
+
+def step_qps(mpc: Any, infos: Sequence[Any]) -> list[StepQP]:
+    """The QPs a backend solved in a closed loop of ``mpc`` (its records ``infos``).
+
+    One per QP or fallback step that did not go to the QR backend, formed the long way
+    (:func:`ofmpc.testing.oracle.qp_vectors`) from the step's history and reference: the
+    sequence :func:`replay` times the bare solver on.
+    """
+    P, pred = mpc.problem, mpc.predictor
+    return [(*oracle.qp_vectors(P, i.history, i.reference, i.history[pred.input_slice]),
+             P.lb.copy(), P.ub.copy())
+            for i in infos if i.path in ("qp", "fallback") and i.backend != "qr"]
 
 
 def replay(

@@ -346,19 +346,12 @@ def _offline(row: RowResult, mpc: MPC, infos: list[Any], with_reference: bool):
     ref = reference_solver_for(P)
     row.reference_solver = ref if with_reference else None
     dev = np.full(len(infos), np.nan)
-    sequence: list[floor.StepQP] = []
     for k, info in enumerate(infos):
-        if info.path in ("recovery", "hold"):
-            continue
-        h = info.history
-        if info.path in ("qp", "fallback") and info.backend != "qr":
-            g, lo, hi = oracle.qp_vectors(P, h, info.reference, h[pred.input_slice])
-            sequence.append((g, lo, hi, P.lb.copy(), P.ub.copy()))
-        if with_reference:
-            first = reference_move(P, pred, ref, h, info.reference)
+        if with_reference and info.path not in ("recovery", "hold"):
+            first = reference_move(P, pred, ref, info.history, info.reference)
             if first is not None:
                 dev[k] = float(np.max(np.abs(info.du - first)))
-    return dev, sequence
+    return dev, floor.step_qps(mpc, infos)
 
 
 def _bare_floor(row: RowResult, mpc: MPC, sequence: list[floor.StepQP]) -> None:
