@@ -167,6 +167,39 @@ def test_rejected_input_leaves_the_state():
 
 
 @needs_cc
+def test_float64_arrays_take_the_same_step_and_the_same_checks():
+    """MIMO y and w as float64 arrays (the binding's fast route) or as lists: same steps;
+    NaN, inf or data beyond the range in either array is refused by the C step with the
+    state unchanged; other dtypes and shapes go through the converting route."""
+    sc, mpc, c = built("mimo4")
+    twin = compile(mpc)
+    c.reset()
+    twin.reset()
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        y, w = rng.normal(size=4), rng.normal(size=4)
+        assert np.array_equal(c.step(y, w), twin.step(y.tolist(), w.tolist()))
+        assert (c.path, c.status) == (twin.path, twin.status)
+    before = c.state_bytes()
+    ok = np.zeros(4)
+    for bad in (np.nan, np.inf, -np.inf, 2e12):
+        y, w = ok.copy(), ok.copy()
+        y[2] = bad
+        with pytest.raises(MeasurementError, match="state is unchanged"):
+            c.step(y, ok)
+        w[1] = bad
+        with pytest.raises(MeasurementError, match="state is unchanged"):
+            c.step(ok, w)
+        assert c.state_bytes() == before, bad
+    for y in (np.zeros(3), np.zeros((4, 1)), np.array(["0"] * 4)):
+        with pytest.raises(MeasurementError):
+            c.step(y, ok)
+        assert c.state_bytes() == before
+    y32 = rng.normal(size=4).astype(np.float32)
+    assert np.array_equal(c.step(y32, ok), twin.step(y32.astype(float).tolist(), [0.0] * 4))
+
+
+@needs_cc
 def test_hold_and_u_applied_in_lockstep():
     """hold() between steps, and an actuator that saturates below the limits (u_applied)."""
     sc, mpc, c = built("paper-limits")

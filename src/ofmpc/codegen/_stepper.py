@@ -84,7 +84,9 @@ class CompiledMPC:
         self._core = _committed(self._ct, hs, nv, nza, nu).from_buffer(self._state)
         self._addr = [ctypes.addressof(b) for b in (self._state, self._y, self._w, self._ua,
                                                     self._u)]
-        self._w_np, self._u_np = (np.ctypeslib.as_array(b) for b in (self._w, self._u))
+        self._y_np, self._w_np, self._u_np = (np.ctypeslib.as_array(b)
+                                              for b in (self._y, self._w, self._u))
+        self._shape = (ny,)
         self.status: Status | None = None
         self.path = ""
         self.iterations = 0
@@ -118,13 +120,19 @@ class CompiledMPC:
             range or the plausibility window), or they have the wrong shape; the state is
             unchanged.
         """
-        if type(y) is float and self.ny == 1:  # the common SISO case, fast
+        # the common cases, fast: a float (SISO) or a float64 array of shape (ny,); the C
+        # step checks the values (finite, within the data range) as for any other input
+        if type(y) is float and self.ny == 1:
             self._y[0] = y
+        elif type(y) is np.ndarray and y.dtype == _F64 and y.shape == self._shape:
+            self._y_np[:] = y
         else:
             self._fill(self._y, y, self.ny, "y")
         call = self._step
         a_state, a_y, a_w, a_ua, a_u = self._addr
         if type(w) is float or type(w) is int:
+            self._w_np[:] = w
+        elif type(w) is np.ndarray and w.dtype == _F64 and w.shape == self._shape:
             self._w_np[:] = w
         else:
             vec = self._to_reference(w)
@@ -193,6 +201,9 @@ class CompiledMPC:
             raise error(f"{name}: expected shape ({size},), found {arr.shape}")
         np.ctypeslib.as_array(buf)[:] = arr.astype(self._dtype)
         return buf
+
+
+_F64 = np.dtype(np.float64)
 
 
 def load_state(stepper: CompiledMPC, state: dict[str, Any]) -> None:
