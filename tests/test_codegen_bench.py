@@ -45,8 +45,13 @@ def test_codegen_rows_table():
     assert row.replay_deviation == 0.0
     assert row.qp_steps > 0 and row.worst_iterations >= 1
     assert 0 < row.c_median <= row.c_max
+    # the QP steps through the binding, and bare DAQP on the Python controller's QPs
+    assert 0 < row.binding_qp_median <= row.binding_qp_p99
+    assert 0 < row.bare_qp_median <= row.bare_qp_p99
     text = table(rows)
-    assert "paper-limits" in text and "QP med" in text
+    assert "paper-limits" in text and "QP med" in text and "bare DAQP" in text
+    ratio = f"{row.binding_qp_median / row.bare_qp_median:.2f}x"
+    assert ratio in text.split("bare p99)")[1]
 
 
 def test_bench_cli_codegen(capsys):
