@@ -1,9 +1,11 @@
 """The floor of a QP step in CPython: a hand-written minimal step with the same checks.
 
-Issue 11 asks the library's QP steps on paper-limits to cost at most 2.5x the bare DAQP
-``update`` + ``solve`` of the same QPs.  This script writes the least a verified QP step
-can do in Python, for the SISO paper-limits controller with DAQP, and times it on the QP
-steps of one closed loop, replayed back to back (hot caches, as the bench's bare replay):
+Issue 11 asks the library's QP steps to cost at most 2.5x (paper-limits) and 2x (mimo4)
+the bare DAQP ``update`` + ``solve`` of the same QPs, their p99 at most 3x the bare p99.
+This script writes the least a verified QP step can do in Python, for a controller with
+DAQP and hard limits only (paper-limits, mimo4 or any such bench scenario), and times it
+on the QP steps of one closed loop, replayed back to back (hot caches, as the bench's bare
+replay):
 
 * the QP vectors in one product (``[K_g; Z2] d``) and one subtraction;
 * DAQP's ``update`` and ``solve`` on its ``Model`` (the bare part, also timed alone);
@@ -11,15 +13,16 @@ steps of one closed loop, replayed back to back (hot caches, as the bench's bare
   every nonzero multiplier on its own side's bound, ``|H x + g + R^T y| <= tol``;
 * the first move projected onto the hard limits on floats, and ``u = u_prev + du``.
 
-No validation of the data, no fallback, no record, no time budget: the library's step
-does all of these.  Each minimal move is compared with the library's (1e-9).
+No validation of the data, no fast-path test, no fallback, no record, no time budget: the
+library's step does all of these.  Each minimal move is compared with the library's (1e-9).
 
-    OMP_NUM_THREADS=1 python benchmarks/qp_step_floor.py
+    OMP_NUM_THREADS=1 python benchmarks/qp_step_floor.py [SCENARIO ...]
 """
 
 from __future__ import annotations
 
 import gc
+import sys
 import time
 
 import daqp
@@ -33,16 +36,17 @@ from ofmpc.plants import as_plant
 TOL = 1e-12
 
 
-def main() -> None:
+def floor(name: str) -> None:
+    """Time the minimal step, the bare solver and the library's step on ``name``."""
     with threadpool_limits(1):
-        sc = scenarios.SCENARIOS["paper-limits"]()
+        sc = scenarios.SCENARIOS[name]()
         mpc = sc.controller("daqp")
         plant = as_plant(sc.plant, sc.model.dt)
         w, d_in, d_out = sc.signals(sc.steps)
         plant.reset(np.zeros(sc.nu))
         loop = runner.closed_loop(mpc, plant, w, d_in, d_out, sc.steps)
         qp = [i for i in loop.infos if i.path == "qp"]
-        library = np.median(loop.step_ns[[i.path == "qp" for i in loop.infos]]) / 1e3
+        library_ns = loop.step_ns[[i.path == "qp" for i in loop.infos]]
         P = mpc.problem
         nz, m, ny = P.nz, P.C.shape[0], mpc.ny
         if nz != P.nv:  # g = K_g d below has no slack part
@@ -56,10 +60,12 @@ def main() -> None:
         M = np.hstack([P.H, R.T])
         hi, lo = bu.copy(), bl.copy()
         o1 = mpc.predictor.input_slice.start + ny
-        lim1 = P.lims[0]
+        if P.lims is None:
+            raise SystemExit("qp_step_floor: written for limits of up to 8 inputs")
+        lims, nu = P.lims, mpc.nu
         dn = np.empty(K.shape[1])
 
-        def step(d: list[float]) -> float | None:
+        def step(d: list[float]) -> list[float] | None:
             dn[:] = d
             out = K.dot(dn)
             g = out[:nz]
@@ -82,8 +88,7 @@ def main() -> None:
             s += g
             if s.dot(s) > TOL * TOL:
                 return None
-            up = d[o1]
-            return up + project1(float(x[0]), up, *lim1)
+            return [d[o1 + j] + project1(float(x[j]), d[o1 + j], *lims[j]) for j in range(nu)]
 
         data = [[*i.reference.tolist(), *i.history.tolist()] for i in qp]
         minimal, bare, same = [], [], 0
@@ -94,20 +99,28 @@ def main() -> None:
                     t0 = time.perf_counter_ns()
                     u = step(d)
                     minimal.append(time.perf_counter_ns() - t0)
-                    same += u is not None and abs(u - float(info.u[0])) <= 1e-9
+                    same += u is not None and bool(np.abs(np.subtract(u, info.u)).max() <= 1e-9)
                     t0 = time.perf_counter_ns()  # the same QP again: DAQP alone
                     model.update(f=K[:nz].dot(dn), bupper=bu, blower=bl)
                     model.solve()
                     bare.append(time.perf_counter_ns() - t0)
         finally:
             gc.enable()
-    a, b = np.median(minimal) / 1e3, np.median(bare) / 1e3
-    print(f"paper-limits, DAQP, {len(qp)} QP steps x 3, BLAS 1 thread (medians, us)")
-    print(f"  minimal verified QP step (hot replay)       {a:8.2f}   {a / b:5.2f}x bare")
-    print(f"  bare DAQP update + solve (hot, + g product) {b:8.2f}")
-    print(f"  the library's QP step (in the loop)         {library:8.2f}   "
-          f"{library / b:5.2f}x bare")
+    rows = [("minimal verified QP step (hot replay)", minimal),
+            ("bare DAQP update + solve (hot, + g product)", bare),
+            ("the library's QP step (in the loop)", library_ns)]
+    b50, b99 = (np.percentile(bare, q) / 1e3 for q in (50, 99))
+    print(f"{name}, DAQP, {len(qp)} QP steps x 3, BLAS 1 thread (us)")
+    print(f"  {'':44s}{'median':>8s}{'x bare':>8s}{'p99':>9s}{'x bare':>8s}")
+    for label, ns in rows:
+        a50, a99 = (np.percentile(ns, q) / 1e3 for q in (50, 99))
+        print(f"  {label:44s}{a50:8.2f}{a50 / b50:7.2f}x{a99:9.2f}{a99 / b99:7.2f}x")
     print(f"  minimal moves equal to the library's (1e-9): {same // 3} of {len(qp)}")
+
+
+def main() -> None:
+    for name in sys.argv[1:] or ["paper-limits", "mimo4"]:
+        floor(name)
 
 
 if __name__ == "__main__":
