@@ -16,6 +16,11 @@ replay):
 No validation of the data, no fast-path test, no fallback, no record, no time budget: the
 library's step does all of these.  Each minimal move is compared with the library's (1e-9).
 
+A fourth row times DAQP's own ``update`` + ``solve`` inside the library's closed loop (its
+model wrapped, one Python call more per method): between two steps the loop runs the
+plant and the rest of the step, so DAQP starts on colder caches than in the back-to-back
+replay.  That row is the part of the library's QP step no Python glue can cut.
+
     OMP_NUM_THREADS=1 python benchmarks/qp_step_floor.py [SCENARIO ...]
 """
 
@@ -36,6 +41,33 @@ from ofmpc.plants import as_plant
 TOL = 1e-12
 
 
+class _Timed:
+    """A DAQP model whose ``update`` + ``solve`` are timed (``ns``, one entry per solve)."""
+
+    def __init__(self, model: daqp.Model) -> None:
+        object.__setattr__(self, "_m", model)
+        object.__setattr__(self, "ns", [])
+        object.__setattr__(self, "_t", 0)
+
+    def update(self, **kw):
+        t0 = time.perf_counter_ns()
+        out = self._m.update(**kw)
+        object.__setattr__(self, "_t", time.perf_counter_ns() - t0)
+        return out
+
+    def solve(self):
+        t0 = time.perf_counter_ns()
+        out = self._m.solve()
+        self.ns.append(self._t + time.perf_counter_ns() - t0)
+        return out
+
+    def __getattr__(self, name: str):
+        return getattr(self._m, name)
+
+    def __setattr__(self, name: str, value) -> None:
+        setattr(self._m, name, value)
+
+
 def floor(name: str) -> None:
     """Time the minimal step, the bare solver and the library's step on ``name``."""
     with threadpool_limits(1):
@@ -44,7 +76,10 @@ def floor(name: str) -> None:
         plant = as_plant(sc.plant, sc.model.dt)
         w, d_in, d_out = sc.signals(sc.steps)
         plant.reset(np.zeros(sc.nu))
+        timed = _Timed(mpc.qp._model)  # DAQP's model inside ofmpc's backend
+        mpc.qp._model = timed
         loop = runner.closed_loop(mpc, plant, w, d_in, d_out, sc.steps)
+        mpc.qp._model = timed._m
         qp = [i for i in loop.infos if i.path == "qp"]
         library_ns = loop.step_ns[[i.path == "qp" for i in loop.infos]]
         P = mpc.problem
@@ -108,7 +143,8 @@ def floor(name: str) -> None:
             gc.enable()
     rows = [("minimal verified QP step (hot replay)", minimal),
             ("bare DAQP update + solve (hot, + g product)", bare),
-            ("the library's QP step (in the loop)", library_ns)]
+            ("the library's QP step (in the loop)", library_ns),
+            ("  DAQP update + solve in it (in the loop)", np.array(timed.ns))]
     b50, b99 = (np.percentile(bare, q) / 1e3 for q in (50, 99))
     print(f"{name}, DAQP, {len(qp)} QP steps x 3, BLAS 1 thread (us)")
     print(f"  {'':44s}{'median':>8s}{'x bare':>8s}{'p99':>9s}{'x bare':>8s}")
