@@ -527,6 +527,8 @@ def test_warning_free_at_every_optimisation_level(tmp_path, real):
         "ladder_T": MPC(sc.model, N=10, T=[1.0, -0.8], limits=hard),
         "positional_gain": MPC(sc.model, N=10, Nu=3, form="positional", limits=SOFT,
                                explicit_gain=True, fast_path=False),
+        "measured_T": MPC(ARXModel(a=[-1.5, 0.6], b=[0.1, 0.05], bv=[0.0, 0.2, 0.1], dt=1.0,
+                                   T=[1.0, -0.8]), N=10, limits=hard),
     }
     flags = [f for f in CFLAGS if not f.startswith("-O")]
     for name, mpc in configs.items():
@@ -538,12 +540,24 @@ def test_warning_free_at_every_optimisation_level(tmp_path, real):
             assert done.returncode == 0, (name, opt, done.stderr[:2000])
 
 
+def _run_main(directory):
+    """Build ``main.c`` with the generated ``ctl.c`` in ``directory``, run it: its lines."""
+    import subprocess
+
+    from ofmpc.codegen import CFLAGS
+
+    exe = directory / "main"
+    done = subprocess.run([find_compiler(), *CFLAGS, "-o", str(exe), str(directory / "main.c"),
+                           str(directory / "ctl.c"), "-lm"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return subprocess.run([str(exe)], capture_output=True, text=True,
+                          check=True).stdout.splitlines()
+
+
 @needs_cc
 def test_a_plain_c_program_uses_the_pair(tmp_path):
     """The pair on its own: a C main (no Python) steps it and prints what Python computes."""
-    import subprocess
-
-    from ofmpc.codegen import CFLAGS, export_c
+    from ofmpc.codegen import export_c
 
     mpc = paper(True).controller()
     export_c(mpc, tmp_path, prefix="ctl")
@@ -565,12 +579,7 @@ int main(void)
     return 0;
 }
 """)
-    exe = tmp_path / "main"
-    done = subprocess.run([find_compiler(), *CFLAGS, "-o", str(exe), str(tmp_path / "main.c"),
-                           str(tmp_path / "ctl.c"), "-lm"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    lines = subprocess.run([str(exe)], capture_output=True, text=True,
-                           check=True).stdout.splitlines()
+    lines = _run_main(tmp_path)
     paths = {0: "unconstrained", 1: "fast", 2: "qp"}
     assert {int(line.split()[1]) for line in lines[:40]} == {1, 2}  # fast and QP steps
     for k, line in enumerate(lines[:40]):
@@ -582,16 +591,141 @@ int main(void)
 
 
 @pytest.mark.parametrize(("model", "kwargs", "match"), [
-    (ARXModel(a=[-1.5, 0.6], b=[0.1, 0.05], bv=[0.0, 0.2, 0.1], dt=1.0), {},
-     "^model: measured disturbances"),
     (None, {"N": 30, "Nu": [1, 1, 2, 4, 8], "limits": PAPER_LIMITS}, "^Nu: move blocking"),
 ])
 def test_features_the_c_step_lacks_are_refused_not_ignored(model, kwargs, match):
-    """A measured-disturbance model or a blocked horizon would give other moves in C (no v
-    input; the fallback's one-move shift): export refuses them, naming the argument."""
+    """A blocked horizon would give other moves in C (the fallback's one-move shift):
+    export refuses it, naming the argument."""
     from ofmpc.codegen import export_c
 
     mpc = MPC(paper().model if model is None else model, **{"N": 10, **kwargs})
     with pytest.raises(ConfigurationError, match=match):
         export_c(mpc, "/nonexistent-never-written")
     assert MPC(paper().model, N=30, Nu=5).predictor.blocks[:-1] == (1, 1, 1, 1)  # plain Nu
+
+
+# -- measured disturbances (v, v_preview) ----------------------------------------------------
+def _measured_models():
+    rng = np.random.default_rng(7)
+    A = [np.diag([-0.9, -0.6]), np.diag([0.2, 0.05])]
+    B = [rng.standard_normal((2, 2)) for _ in range(2)]
+    Bv = [np.zeros((2, 2)), rng.standard_normal((2, 2)), rng.standard_normal((2, 2))]
+    siso = {"a": [-1.5, 0.6], "b": [0.1, 0.05], "bv": [0.0, 0.2, 0.1], "dt": 1.0}
+    return {"siso": ARXModel(**siso), "siso_T": ARXModel(**siso, T=[1.0, -1.2, 0.4]),
+            "mimo": ARXModel(A=A, B=B, Bv=Bv, dt=1.0),
+            "mimo_T": ARXModel(A=A, B=B, Bv=Bv, dt=1.0, T=[1.0, -0.8])}
+
+
+MEASURED = _measured_models()
+LIMITS_V = Limits(du_min=-0.3, du_max=0.3, u_min=-1.0, u_max=1.0)
+
+
+_TUNINGS_V = {
+    "free": {"N": 10}, "limits": {"N": 10, "limits": LIMITS_V},
+    "soft-y": {"N": 12, "Nu": 3, "No": 2, "limits": Limits(
+        du_min=-0.3, du_max=0.3, u_min=-1.0, u_max=1.0, y_min=-2.0, y_max=2.0)},
+    "positional": {"N": 8, "form": "positional", "limits": LIMITS_V}, "N1": {"N": 1}}
+
+
+@needs_cc
+@pytest.mark.parametrize(("name", "kwargs"), [  # (the noise filter: incremental form only)
+    pytest.param(m, kw, id=f"{m}-{t}") for m in MEASURED for t, kw in _TUNINGS_V.items()
+    if not (t == "positional" and m.endswith("_T"))])
+def test_measured_disturbances_in_lockstep(name, kwargs):
+    """v, v_preview (short, long, empty), a reference preview and hold(v) in any order,
+    from an unprimed start: every move equal to Python's from the same state (LockstepMPC:
+    1e-9), the same path and status; the v slots of the C history equal, bit for bit,
+    those of a Python controller given the same calls (they depend on v alone)."""
+    from ofmpc.codegen import LockstepMPC
+
+    model = MEASURED[name]
+    mpc, ref = MPC(model, Qu=0.1, **kwargs), MPC(model, Qu=0.1, **kwargs)
+    twin = LockstepMPC(mpc, compile(mpc))
+    ny, nd, vo = model.ny, model.nd, mpc.predictor._vo
+    rng = np.random.default_rng(3)
+    seen = set()
+    for k in range(120):
+        y, w, r = rng.normal(size=ny), rng.normal(size=ny), int(rng.integers(0, 7))
+        v = rng.normal(size=nd)
+        fut = rng.normal(size=(int(rng.integers(0, 16)), nd))
+        seen.add(r)
+        calls = [("step", (y, w), {}), ("step", (y, w), {"v": v}),
+                 ("step", (y, w), {"v": v, "v_preview": fut}),
+                 ("step", (y, w), {"v_preview": fut}),  # v held, a preview
+                 ("step", (y, rng.normal(size=(int(rng.integers(1, 14)), ny))),
+                  {"v": v, "v_preview": fut}),
+                 ("hold", (y if k % 2 else None,), {"v": v}), ("hold", (None,), {})]
+        verb, args, kw = calls[r]
+        getattr(twin, verb)(*args, **kw)
+        getattr(ref, verb)(*args, **kw)
+        np.testing.assert_array_equal(twin.state()["history"][vo:], ref.state()["history"][vo:])
+    assert seen == set(range(7))
+    assert np.abs(twin.state()["history"][vo:]).max() > 0
+
+
+@needs_cc
+def test_bad_measured_disturbances_are_refused_with_the_state_unchanged():
+    """NaN/inf/huge v or v_preview (any row, those beyond N too), a wrong shape, or v for a
+    model without measured disturbances: MeasurementError as MPC.step, state unchanged."""
+    mpc = MPC(MEASURED["mimo"], N=6, Qu=0.1, limits=LIMITS_V)
+    c = compile(mpc)
+    c.reset()
+    for k in range(5):
+        c.step(np.full(2, 0.1 * k), np.ones(2), v=np.full(2, 0.05 * k))
+    before = c.state_bytes()
+    far = np.zeros((20, 2))
+    far[15, 1] = np.nan  # beyond N - 1 = 5: never read, still refused (as MPC.step)
+    bad = [dict(v=[np.nan, 0.0]), dict(v=[0.0, np.inf]), dict(v=[1e200, 0.0]), dict(v=[0.0]),
+           dict(v="a"), dict(v_preview=np.full((3, 2), np.inf)), dict(v_preview=far),
+           dict(v_preview=np.zeros((2, 3))), dict(v=[0.0, 0.0], v_preview=np.zeros(4))]
+    for case in bad:
+        with pytest.raises(MeasurementError):
+            mpc.step(np.zeros(2), np.ones(2), **case)
+        with pytest.raises(MeasurementError):
+            c.step(np.zeros(2), np.ones(2), **case)
+        assert c.state_bytes() == before, case
+    with pytest.raises(MeasurementError):
+        c.hold(v=[np.nan, 0.0])
+    assert c.state_bytes() == before
+    plain = compile(paper(True).controller())
+    for case in (dict(v=0.1), dict(v_preview=[0.1, 0.2])):
+        with pytest.raises(MeasurementError, match="no measured disturbances"):
+            plain.step(0.1, 1.0, **case)
+    with pytest.raises(MeasurementError, match="no measured disturbances"):
+        plain.hold(v=0.1)
+
+
+@needs_cc
+def test_a_plain_c_program_feeds_v(tmp_path):
+    """The C API on its own: PREFIX_step_measured with v and a short preview, as Python;
+    both w and wp, or neither, and a negative row count are REJECTED."""
+    from ofmpc.codegen import export_c
+
+    mpc = MPC(MEASURED["siso"], N=10, Qu=0.1, limits=LIMITS_V)
+    export_c(mpc, tmp_path, prefix="ctl")
+    (tmp_path / "main.c").write_text(r"""
+#include <stdio.h>
+#include "ctl.h"
+int main(void)
+{
+    ctl_state s;
+    double y[1], w[1] = {1.0}, v[1], vp[2], u[1];
+    ctl_init(&s, 0, 0);
+    for (int k = 0; k < 30; k++) {
+        y[0] = 0.03 * k; v[0] = 0.1 * (k % 7); vp[0] = v[0] + 0.2; vp[1] = v[0] - 0.1;
+        int status = ctl_step_measured(&s, y, w, 0, v, vp, 2, 0, u);
+        printf("%.17g %d\n", u[0], status);
+    }
+    printf("%d %d %d %ld\n", ctl_step_measured(&s, y, w, w, v, 0, 0, 0, u),
+           ctl_step_measured(&s, y, 0, 0, v, 0, 0, 0, u),
+           ctl_step_measured(&s, y, w, 0, v, vp, -1, 0, u), s.k);
+    return 0;
+}
+""")
+    lines = _run_main(tmp_path)
+    for k, line in enumerate(lines[:30]):
+        u, status = line.split()
+        vk = 0.1 * (k % 7)
+        expect = mpc.step(0.03 * k, 1.0, v=vk, v_preview=[vk + 0.2, vk - 0.1])
+        assert float(u) == pytest.approx(float(expect[0]), abs=1e-10) and int(status) == 0
+    assert lines[30] == "-1 -1 -1 30"

@@ -164,6 +164,47 @@ def test_invariant_limits_respected_with_a_noise_filter_on_generated(s):
     inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)
 
 
+# -- measured disturbances (v, fed forward), on the generated controller ---------------------
+MEASURED = {"measured_disturbances": True}
+
+
+@examples(4)
+@given(sts.scenarios(max_order=2, limits=("du", "u", "y"), **MEASURED))
+def test_invariant_limits_respected_with_measured_disturbances_on_generated(s):
+    mpc = s.mpc()
+    report = inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps,
+                                         **s.signals)
+    assert np.ptp(report.trajectory.measured_disturbance, axis=0).max() > 0  # v moved
+
+
+@examples(4)
+@given(sts.scenarios(max_order=2, **MEASURED))
+def test_invariant_offset_free_with_measured_disturbances_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_offset_free(LockstepMPC(mpc, compile(mpc)), s.plant, **s.signals)
+
+
+@examples(3)
+@given(sts.scenarios(steps=20, max_order=2, limits=("du", "u"), **MEASURED),
+       st.integers(0, 15))
+def test_invariant_rejected_step_leaves_state_with_measured_disturbances_on_generated(s, k):
+    from ofmpc import simulate
+
+    mpc = s.mpc()
+    twin = LockstepMPC(mpc, compile(mpc))
+    traj = simulate(twin, s.plant, k + 1, reset=True, **s.signals)
+    report = inv.assert_rejected_step_leaves_state(twin, traj.y[-1], traj.w[-1],
+                                                   v=traj.measured_disturbance[-1])
+    assert report.steps == 8 + 5 + 1  # the bad v and v_preview were tried as well
+
+
+@examples(3)
+@given(sts.scenarios(max_order=2, noise_filter=True, limits=("du", "u"), **MEASURED))
+def test_invariant_limits_respected_with_a_noise_filter_and_v_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)
+
+
 # -- found by the properties (HYPOTHESIS_PROFILE=dev) ----------------------------------------
 # Over-actuated (2 outputs, 3 inputs), N = 3, No = 1, soft output and hard input limits at
 # their bounds: once the generated step took the fast path where Python solved a QP (a

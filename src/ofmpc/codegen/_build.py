@@ -143,7 +143,8 @@ def compile(mpc: Any, directory: str | os.PathLike[str] | None = None,  # noqa: 
     c_path.write_text(source)
     lib = build_shared([c_path], library_path(out, prefix), cc)
     nza = max([1] + [rd.nz for rd in data.rungs])  # the header's NZA
-    sizes = (data.ny, data.nu, data.hs, data.nv, nza, data.o, data.K_pw.shape[1])
+    sizes = (data.ny, data.nu, data.hs, data.nv, nza, data.o, data.K_pw.shape[1], data.nd,
+             data.N)
     stepper = CompiledMPC(ctypes.CDLL(str(lib)), prefix, real, sizes, out,
                           functools.partial(preview_vector, mpc))
     if directory is None:  # a temporary directory goes with the stepper (the library is

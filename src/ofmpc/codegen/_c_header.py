@@ -67,7 +67,7 @@ int @P@_step_preview(@P@_state *s, const @P@_real *y, const @P@_real *wp,
                      const @P@_real *u_applied, @P@_real *u);
 /* Re-apply the last input (du = 0); y may be NULL (output assumed unchanged). */
 int @P@_hold(@P@_state *s, const @P@_real *y, @P@_real *u);
-/* The size of @P@_state in bytes (for bindings). */
+@DIST_HEADER@/* The size of @P@_state in bytes (for bindings). */
 unsigned long @P@_state_size(void);
 #endif
 """

@@ -108,13 +108,13 @@ static void push_input(real *h, const real *u)
         for (int i = 0; i < MT; i++) acc += TF[i] * h[uf + i * NU + c];
         fresh[c] = h[O_U + c] - acc;
     }
-    for (int i = HS - 1; i >= uf + NU; i--) h[i] = h[i - NU];
+    for (int i = VO - 1; i >= uf + NU; i--) h[i] = h[i - NU];
     for (int c = 0; c < NU; c++) h[uf + c] = fresh[c];
 #endif
     for (int i = RAW - 1; i >= O_U + NU; i--) h[i] = h[i - NU];
     for (int i = 0; i < NU; i++) h[O_U + i] = u[i];
 }
-
+@DIST_MEASURE@
 #if CONSTRAINED
 /* Problem.first_move_bounds: the hard bounds of du_k at u_{k-1} */
 static void first_move_bounds(const real *up, real *lo, real *hi)
@@ -297,15 +297,16 @@ int @P@_init(@P@_state *s, const real *y0, const real *u0)
     return @PU@_OPTIMAL;
 }
 
-/* MPC.step: a constant reference w (NY) or a preview wp (NWY), the other NULL */
-static int step(@P@_state *s, const real *y, const real *w, const real *wp,
-                const real *u_applied, real *u)
+/* MPC.step: a constant reference w (NY) or a preview wp (NWY), the other NULL; the
+   measured disturbance v, its preview vp (nvp rows) as MPC.step's v=, v_preview= */
+static int step(@P@_state *s, const real *y, const real *w, const real *wp, const real *v,
+                const real *vp, int nvp, const real *u_applied, real *u)
 {
     real up[NU], lo[NU], hi[NU];
     real *hn = s->d + NY;
     int path = @PU@_PATH_UNCONSTRAINED, status = @PU@_OPTIMAL;
     if (!bounded(y, NY, (real)DATA_RANGE) || (w && !bounded(w, NY, (real)DATA_RANGE))
-        || (wp && !bounded(wp, NWY, (real)DATA_RANGE)))
+        || (wp && !bounded(wp, NWY, (real)DATA_RANGE)) || !V_OK(v, vp, nvp))
         return @PU@_REJECTED;
     if (u_applied)
         for (int i = 0; i < NU; i++)
@@ -314,6 +315,7 @@ static int step(@P@_state *s, const real *y, const real *w, const real *wp,
     if (w)
         for (int i = 0; i < NY; i++) s->d[i] = w[i];
     measure(s->h, hn, y, s->primed);
+    MEASURE_V(s->h, hn, v, vp, nvp, s->primed);
     if (u_applied)
         for (int i = 0; i < NU; i++) hn[O_U + i] = u_applied[i];
     for (int i = 0; i < NU; i++) up[i] = hn[O_U + i];
@@ -349,7 +351,7 @@ static int step(@P@_state *s, const real *y, const real *w, const real *wp,
 int @P@_step_applied(@P@_state *s, const real *y, const real *w, const real *u_applied,
                      real *u)
 {
-    return w ? step(s, y, w, 0, u_applied, u) : @PU@_REJECTED;
+    return w ? step(s, y, w, 0, 0, 0, 0, u_applied, u) : @PU@_REJECTED;
 }
 
 int @P@_step(@P@_state *s, const real *y, const real *w, real *u)
@@ -360,15 +362,17 @@ int @P@_step(@P@_state *s, const real *y, const real *w, real *u)
 int @P@_step_preview(@P@_state *s, const real *y, const real *wp, const real *u_applied,
                      real *u)
 {
-    return wp ? step(s, y, 0, wp, u_applied, u) : @PU@_REJECTED;
+    return wp ? step(s, y, 0, wp, 0, 0, 0, u_applied, u) : @PU@_REJECTED;
 }
 
-int @P@_hold(@P@_state *s, const real *y, real *u)
+/* MPC.hold (v: a measured disturbance, NULL: held) */
+static int hold(@P@_state *s, const real *y, const real *v, real *u)
 {
     real yk[NY];
-    if (y && !bounded(y, NY, (real)MAX_ABS)) return @PU@_REJECTED;
+    if ((y && !bounded(y, NY, (real)MAX_ABS)) || !V_OK(v, 0, 0)) return @PU@_REJECTED;
     for (int i = 0; i < NY; i++) yk[i] = y ? y[i] : s->h[i];
     measure(s->h, s->d, yk, s->primed);
+    MEASURE_V(s->h, s->d, v, 0, 0, s->primed);
     for (int i = 0; i < HS; i++) s->h[i] = s->d[i];
     for (int i = 0; i < NU; i++) {
         u[i] = s->h[O_U + i];
@@ -389,5 +393,7 @@ int @P@_hold(@P@_state *s, const real *y, real *u)
     return @PU@_OPTIMAL;
 }
 
+int @P@_hold(@P@_state *s, const real *y, real *u) { return hold(s, y, 0, u); }
+@DIST_API@
 unsigned long @P@_state_size(void) { return (unsigned long)sizeof(@P@_state); }
 """

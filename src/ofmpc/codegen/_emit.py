@@ -13,6 +13,9 @@ import numpy as np
 import scipy.linalg
 
 from ..exceptions import ConfigurationError
+from ._c_dist import API as DIST_API
+from ._c_dist import HEADER_API as DIST_HEADER
+from ._c_dist import MEASURE as DIST_MEASURE
 from ._c_header import HEADER
 from ._c_qp import QP
 from ._c_step import STEP
@@ -216,11 +219,14 @@ def render(data: StepData, prefix: str = "ofmpc", real: str = "double",
         "KKT_TOL": repr(max(data.kkt_tol, floor)), "FEAS_TOL": repr(feas), "DEP_TOL": repr(dep),
         "MT": data.T.size - 1, "RAW": data.raw, "PF": data.p, "QF": data.q, "SS_NX": data.nx,
         "TSUM": repr(float(data.T.sum())), "G_T": repr(1.0 / float(data.T.sum())),
+        "NDV": data.nd, "VO": data.vo, "NP": data.N,
     }
     arrays = _data(data) + [line for lines, _, _ in rungs for line in lines]
     subst = {"@SUMMARY@": summary, "@REAL@": ctype, "@FABS@": fabs, "@SQRT@": sqrt,
              "@DEFINES@": "\n".join(f"#define {k} {v}" for k, v in defines.items()),
-             "@DATA@": "\n".join(arrays), "@QP@": "".join(code for _, code, _ in rungs)}
+             "@DATA@": "\n".join(arrays), "@QP@": "".join(code for _, code, _ in rungs),
+             "@DIST_MEASURE@": DIST_MEASURE, "@DIST_API@": DIST_API if data.nd else "",
+             "@DIST_HEADER@": DIST_HEADER.replace("@NDV@", str(data.nd)) if data.nd else ""}
     header = HEADER
     for key, value in sizes.items():
         header = header.replace(f"@{key}@", str(value))

@@ -127,6 +127,10 @@ class StepData:
     u_window: tuple[np.ndarray, np.ndarray]
     #: the ladder's second rung (hard output limits softened), or None
     softened: RungData | None = None
+    #: measured disturbances: ``nd`` of them, their history slots from ``vo`` on
+    #: (:mod:`ofmpc.disturbance`; ``nd = 0``: none)
+    nd: int = 0
+    vo: int = 0
 
     @property
     def rungs(self) -> list[RungData]:
@@ -179,9 +183,6 @@ def refuse_reason(mpc: object) -> str | None:
     if mpc.options["time_limit"] is not None:
         return ("time_limit: a step budget in seconds is not generated; the C QP has an "
                 "iteration cap (max_iter) instead")
-    if int(getattr(pred, "nd", 0)):
-        return ("model: measured disturbances (bv/Bv) are not generated yet: the C step has "
-                "no v input and its history update has no v slots")
     blocks = tuple(getattr(pred, "blocks", ()))
     if blocks and max(blocks[:-1], default=1) > 1:
         return (f"Nu: move blocking ({list(blocks)}) is not generated yet: the C fallback "
@@ -240,4 +241,5 @@ def extract(mpc: MPC) -> StepData:
         kkt_tol=float(opts["kkt_tol"]), data_range=float(opts["data_range"]),
         u_window=(np.array(lo_win, dtype=float), np.array(hi_win, dtype=float)),
         softened=rung_data(mpc._rungs[1].data) if len(mpc._rungs) > 1 else None,
+        nd=int(getattr(pred, "nd", 0)), vo=int(getattr(pred, "_vo", pred.history_size)),
     )

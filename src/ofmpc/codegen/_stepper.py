@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import as_float_array
+from ..disturbance import measured_disturbance
 from ..exceptions import ConfigurationError, MeasurementError, OFMPCError
 from ..solvers import Status
 
@@ -56,9 +57,9 @@ class CompiledMPC:
 
     def __init__(self, lib: ctypes.CDLL, prefix: str, real: str, sizes: tuple[int, ...],
                  directory: Path, reference: Callable[[Any], np.ndarray]) -> None:
-        ny, nu, hs, nv, nza, self._o, nwy = sizes
+        ny, nu, hs, nv, nza, self._o, nwy, nd, N = sizes
         self._to_reference = reference
-        self._lib, self.real, self.ny, self.nu = lib, real, ny, nu
+        self._lib, self.real, self.ny, self.nu, self.nd = lib, real, ny, nu, nd
         self.directory = directory
         self._ct = ctypes.c_double if real == "double" else ctypes.c_float
         self._dtype = np.float64 if real == "double" else np.float32
@@ -78,6 +79,16 @@ class CompiledMPC:
         self._hold.argtypes = [ctypes.c_void_p, ptr, ptr]
         for fn in (self._init, self._step, self._hold):
             fn.restype = ctypes.c_int
+        if nd:  # measured disturbances: v_k and up to N-1 preview rows
+            self._step_v = getattr(lib, f"{prefix}_step_measured")
+            self._step_v.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_int] + [ctypes.c_void_p] * 2
+            self._hold_v = getattr(lib, f"{prefix}_hold_measured")
+            self._hold_v.argtypes = [ctypes.c_void_p] * 4
+            for fn in (self._step_v, self._hold_v):
+                fn.restype = ctypes.c_int
+            self._v = (self._ct * nd)()
+            self._vp_rows = max(0, N - 1)
+            self._vp = (self._ct * max(1, self._vp_rows * nd))()
         self._state = ctypes.create_string_buffer(int(size()))
         self._y, self._w = (self._ct * ny)(), (self._ct * ny)()
         self._ua, self._u = (self._ct * nu)(), (self._ct * nu)()
@@ -110,16 +121,23 @@ class CompiledMPC:
         return self._state.raw[: ctypes.sizeof(self._core)]
 
     # -- steps ----------------------------------------------------------------------------
-    def step(self, y: Any, w: Any, *, u_applied: Any = None) -> np.ndarray:
+    def step(self, y: Any, w: Any, *, v: Any = None, v_preview: Any = None,
+             u_applied: Any = None) -> np.ndarray:
         """One step of the generated controller: ``u_k`` (as ``MPC.step``).
+
+        ``v`` (a measured disturbance ``v_k``, ``None``: the last one held) and
+        ``v_preview`` (rows ``v_{k+1}, ...``) as :meth:`MPC.step <ofmpc.MPC.step>` takes
+        them, for a model with measured disturbances.
 
         Raises
         ------
         MeasurementError
-            The C step rejected ``y``, ``w`` or ``u_applied`` (non-finite, beyond the data
-            range or the plausibility window), or they have the wrong shape; the state is
-            unchanged.
+            The C step rejected ``y``, ``w``, ``v``, ``v_preview`` or ``u_applied``
+            (non-finite, beyond the data range or the plausibility window), or they have
+            the wrong shape; the state is unchanged.
         """
+        if v is not None or v_preview is not None:
+            return self._step_measured(y, w, v, v_preview, u_applied)
         # the common cases, fast: a float (SISO) or a float64 array of shape (ny,); the C
         # step checks the values (finite, within the data range) as for any other input
         if type(y) is float and self.ny == 1:
@@ -154,11 +172,49 @@ class CompiledMPC:
                 f"w={reprlib.repr(w)}; the state is unchanged")
         return self._record(code)
 
-    def hold(self, y: Any = None) -> np.ndarray:
+    def _step_measured(self, y: Any, w: Any, v: Any, v_preview: Any,
+                       u_applied: Any) -> np.ndarray:
+        """:meth:`step` with ``v`` or ``v_preview`` (checked as ``MPC.step`` checks them)."""
+        dist = measured_disturbance(self, v, v_preview)  # MeasurementError for nd = 0
+        self._fill(self._y, y, self.ny, "y")
+        vec = self._to_reference(w)
+        wp = None
+        if vec.shape == (self.ny,):
+            self._w_np[:] = vec
+        else:
+            self._wp_np[:] = vec
+            wp = self._wp
+        if u_applied is not None:
+            self._fill(self._ua, u_applied, self.nu, "u_applied")
+        vk = dist.get("v")
+        if vk is not None:
+            np.ctypeslib.as_array(self._v)[:] = vk
+        rows = 0
+        fut = dist.get("v_preview")
+        if fut is not None:  # validated whole; the C step reads rows up to N-1 only
+            rows = min(fut.shape[0], self._vp_rows)
+            np.ctypeslib.as_array(self._vp)[: rows * self.nd] = fut[:rows].reshape(-1)
+        code = self._step_v(self._state, self._y, None if wp is not None else self._w, wp,
+                            None if vk is None else self._v, self._vp if rows else None,
+                            rows, None if u_applied is None else self._ua, self._u)
+        if code == REJECTED:
+            raise MeasurementError(
+                f"y, w, v, v_preview, u_applied: rejected by the generated step (non-finite, "
+                f"beyond the data range or the plausibility window): y={reprlib.repr(y)}, "
+                f"w={reprlib.repr(w)}, v={reprlib.repr(v)}; the state is unchanged")
+        return self._record(code)
+
+    def hold(self, y: Any = None, *, v: Any = None) -> np.ndarray:
         """Re-apply the last input (``du = 0``), as :meth:`MPC.hold <ofmpc.MPC.hold>`."""
         yv = None if y is None else self._fill(self._y, y, self.ny, "y")
-        if self._hold(self._state, yv, self._u) == REJECTED:
-            raise MeasurementError(f"y: expected finite values, found {reprlib.repr(y)}")
+        if v is not None:
+            np.ctypeslib.as_array(self._v)[:] = measured_disturbance(self, v, None)["v"]
+            code = self._hold_v(self._state, yv, self._v, self._u)
+        else:
+            code = self._hold(self._state, yv, self._u)
+        if code == REJECTED:
+            raise MeasurementError(f"y, v: expected finite values, found y={reprlib.repr(y)}, "
+                                   f"v={reprlib.repr(v)}")
         return self._record(0)
 
     @property

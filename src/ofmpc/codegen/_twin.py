@@ -78,20 +78,23 @@ class LockstepMPC:
         self._mpc.restore(self.state())  # (it forgets its record: ours is kept)
         self._last = rerecord(info, self._c.u_prev, self._c.du, self._c.z)
 
-    def step(self, y: Any, w: Any, *, u_applied: Any = None, time_limit: Any = None) -> np.ndarray:
+    def step(self, y: Any, w: Any, *, v: Any = None, v_preview: Any = None,
+             u_applied: Any = None, time_limit: Any = None) -> np.ndarray:
         """One step of the generated controller, checked against the Python one's."""
         del time_limit  # the generated step has an iteration cap instead
+        kw = {"v": v, "v_preview": v_preview, "u_applied": u_applied}
         try:
-            u = self._c.step(y, w, u_applied=u_applied)
+            u = self._c.step(y, w, **kw)
         except MeasurementError:
             try:
-                self._mpc.step(y, w, u_applied=u_applied)
+                self._mpc.step(y, w, **kw)
             except MeasurementError:
                 raise
             raise AssertionError(f"the generated step rejected y={y!r}, w={w!r}, "
+                                 f"v={v!r}, v_preview={v_preview!r}, "
                                  f"u_applied={u_applied!r}; Python accepted them") from None
         try:
-            u_py = self._mpc.step(y, w, u_applied=u_applied)
+            u_py = self._mpc.step(y, w, **kw)
         except MeasurementError as exc:
             raise AssertionError(f"Python rejected a step the generated one took: {exc}") from exc
         info = self._mpc.last
@@ -107,9 +110,9 @@ class LockstepMPC:
         self._sync()
         return u
 
-    def hold(self, y: Any = None) -> np.ndarray:
+    def hold(self, y: Any = None, *, v: Any = None) -> np.ndarray:
         """Both hold (as :meth:`MPC.hold <ofmpc.MPC.hold>`)."""
-        u = self._c.hold(y)
-        self._mpc.hold(y)
+        u = self._c.hold(y, v=v)
+        self._mpc.hold(y, v=v)
         self._sync()
         return u
