@@ -98,7 +98,7 @@ def _capped_loop(sc, mpc, steps):
     from ofmpc.codegen._stepper import load_state
     from ofmpc.plants import as_plant
 
-    c = compile(mpc, max_iter=1)
+    c = compile(mpc, max_iter=2)
     plant = as_plant(sc.plant, sc.model.dt)
     w, d_in, _ = sc.signals(steps)
     plant.reset(np.zeros(4))
@@ -590,18 +590,72 @@ int main(void)
     assert lines[40] == "-1 40"  # REJECTED, the step counter unchanged
 
 
-@pytest.mark.parametrize(("model", "kwargs", "match"), [
-    (None, {"N": 30, "Nu": [1, 1, 2, 4, 8], "limits": PAPER_LIMITS}, "^Nu: move blocking"),
-])
-def test_features_the_c_step_lacks_are_refused_not_ignored(model, kwargs, match):
-    """A blocked horizon would give other moves in C (the fallback's one-move shift):
-    export refuses it, naming the argument."""
-    from ofmpc.codegen import export_c
+# -- move blocking -----------------------------------------------------------------------------
+@needs_cc
+@pytest.mark.parametrize("form", ["incremental", "positional"])
+@pytest.mark.parametrize("Nu", [[1, 1, 2, 4, 8], [3, 2, 5], [2, 2, 2]])
+def test_move_blocking_in_lockstep(form, Nu):
+    """Blocked horizons (first block of one sample or more): the same moves (1e-9), paths
+    and statuses as Python from the same state, holds included; from beyond the range
+    (recovery) too."""
+    from ofmpc.codegen import LockstepMPC
 
-    mpc = MPC(paper().model if model is None else model, **{"N": 10, **kwargs})
-    with pytest.raises(ConfigurationError, match=match):
-        export_c(mpc, "/nonexistent-never-written")
-    assert MPC(paper().model, N=30, Nu=5).predictor.blocks[:-1] == (1, 1, 1, 1)  # plain Nu
+    mpc = MPC(paper().model, N=16, Nu=Nu, Qu=0.1, form=form, limits=PAPER_LIMITS)
+    assert max(mpc.predictor.blocks[:-1]) > 1
+    c = compile(mpc)
+    twin = LockstepMPC(mpc, c)
+    rng = np.random.default_rng(0)
+    paths = set()
+    for k in range(200):
+        y = 1.2 * np.sin(0.05 * k) + 0.1 * rng.normal()
+        if k % 17 == 5:
+            twin.hold(y)
+        else:
+            twin.step(float(y), 1.5 * float(np.sign(np.sin(0.02 * k))))
+        paths.add(twin.last.path)
+    assert {"qp", "hold"} <= paths
+    w = np.ones((60, 1))
+    for u0 in (5.0, -4.0):  # beyond the range: recovery, then back
+        out = lockstep(mpc, c, paper().plant, w, 60, u0=u0)
+        assert out.worst <= 1e-9 and not out.disagreements
+        assert ("recovery", "recovery") in out.paths
+
+
+@needs_cc
+@pytest.mark.parametrize("form", ["incremental", "positional"])
+def test_blocked_fallback_is_the_plan_shifted_by_one_block(form):
+    """Iteration cap 2 (a planted fault): a capped step applies ofmpc.blocking.shift of the
+    previous plan (the Python controller's, loaded each step), first move clipped; the
+    first step, without a plan, a zero move (a held amplitude); other steps are Python's."""
+    from ofmpc import blocking
+    from ofmpc.codegen._stepper import load_state
+
+    Nu = [3, 2, 5]
+    mpc = MPC(paper().model, N=16, Nu=Nu, Qu=0.1, form=form, limits=PAPER_LIMITS)
+    c = compile(mpc, max_iter=2)
+    lim, blocks = mpc.problem.limits, mpc.predictor.blocks
+    seen = {"fallback": 0, "other": 0}
+    for k in range(200):
+        y, w = 1.2 * np.sin(0.05 * k), 1.5 * float(np.sign(np.sin(0.02 * k)))
+        state = mpc.state()
+        load_state(c, state)
+        uc = c.step(float(y), w)
+        up = state["history"][mpc.predictor.input_slice]
+        u = mpc.step(float(y), w)
+        if c.path != "fallback":
+            seen["other"] += 1
+            np.testing.assert_allclose(uc, u, atol=1e-9)
+            continue
+        seen["fallback"] += 1
+        plan = state["plan"]
+        if plan is None:
+            v = np.zeros(len(Nu)) if form == "incremental" else np.tile(up, len(Nu))
+        else:
+            v = blocking.shift(plan, blocks, 1, form)
+        du = v[:1] if form == "incremental" else v[:1] - up
+        lo, hi = _first_move_bounds(lim, up)
+        np.testing.assert_allclose(uc, up + np.clip(du, lo, hi), atol=1e-12)
+    assert seen["fallback"] >= 100, seen
 
 
 # -- measured disturbances (v, v_preview) ----------------------------------------------------

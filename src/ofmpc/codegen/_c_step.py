@@ -195,7 +195,8 @@ static int meets_limits(const real *v, const real *h)
 
 @QP@
 
-/* MPC._fallback: the previous plan shifted by one move, its first move clipped */
+/* MPC._fallback: the previous plan shifted by NU entries (one move; with move blocking
+   one block, as ofmpc.blocking.shift), its first move clipped */
 static void fallback(@P@_state *s, const real *up)
 {
     real lo[NU], hi[NU];

@@ -183,10 +183,6 @@ def refuse_reason(mpc: object) -> str | None:
     if mpc.options["time_limit"] is not None:
         return ("time_limit: a step budget in seconds is not generated; the C QP has an "
                 "iteration cap (max_iter) instead")
-    blocks = tuple(getattr(pred, "blocks", ()))
-    if blocks and max(blocks[:-1], default=1) > 1:
-        return (f"Nu: move blocking ({list(blocks)}) is not generated yet: the C fallback "
-                "shifts the plan by one move, not by ofmpc.blocking.shift")
     return None
 
 
