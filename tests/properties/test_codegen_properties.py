@@ -205,7 +205,57 @@ def test_invariant_limits_respected_with_a_noise_filter_and_v_on_generated(s):
     inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)
 
 
+# -- move blocking, on the generated controller ---------------------------------------------
+@examples(4)
+@given(sts.scenarios(max_order=2, blocked=True, limits=("du", "u", "y")))
+def test_invariant_limits_respected_with_move_blocking_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_limits_respected(LockstepMPC(mpc, compile(mpc)), s.plant, s.steps, **s.signals)
+
+
+@examples(4)
+@given(sts.scenarios(max_order=2, blocked=True, **MEASURED))
+def test_invariant_offset_free_with_move_blocking_and_v_on_generated(s):
+    mpc = s.mpc()
+    inv.assert_offset_free(LockstepMPC(mpc, compile(mpc)), s.plant, **s.signals)
+
+
 # -- found by the properties (HYPOTHESIS_PROFILE=dev) ----------------------------------------
+# An over-actuated 2 x 3 loop with a measured disturbance and soft output limits (found by
+# the ci profile): at step 1 the generated QP's plan, verified, was 2.6e-9 from the optimum
+# (H of condition 98, 28 active-set changes) while DAQP's was 7e-15 from it: the dual
+# method's incremental iterates carry every step's rounding.  A last Newton step on the
+# final active set (``polish``, kept when it verifies) gives the optimum to rounding.
+_A = [[[0.0360619023599662, 3.819803664866097e-09],
+       [-3.819803664866097e-09, 0.004019066791670425]],
+      [[0.3813166614156193, 4.4891877673832523e-08],
+       [-4.489187767383253e-08, 0.004736297381362349]], [[0.0, 0.0], [0.0, 0.0]],
+      [[0.0, 0.0], [0.0, 0.0]]]
+_B = [[[0.4479148735120347, -1.3063450446467284, -1.2506946874195348],
+       [0.2695331708294534, 0.29206397812657264, -0.5910404504725556]],
+      [[1.1963794829660368, 0.36202523991219093, -0.3352745760365555],
+       [0.5825475662144626, 1.1916327174450203, 0.591032532278346]],
+      np.zeros((2, 3)), np.zeros((2, 3))]
+_BV = [[[0.0], [0.0]], [[0.0], [0.0]], [[2.1720646444151224], [-0.04768542705865553]],
+       [[0.24084636762440947], [0.9971178536518976]]]
+
+
+def test_generated_plan_is_the_optimum_on_an_over_actuated_soft_limited_step():
+    from ofmpc import MPC, ARXModel, Limits, simulate
+
+    model = ARXModel(A=_A, B=_B, Bv=_BV)
+    limits = Limits(du_min=[-np.inf, -0.8313220953252556, -np.inf],
+                    du_max=[np.inf, 0.7189364039154412, np.inf],
+                    u_min=[-0.5986686294003768, -0.8116637442615413, -np.inf],
+                    u_max=[1.0723959751158039, 0.8427363310472644, np.inf],
+                    y_min=[-1.162732081949835, -np.inf], y_max=[0.49999999999999994, np.inf])
+    mpc = MPC(model, N=10, Nu=1, No=2, Qy=1.9738905482819002, Qu=2.0, limits=limits)
+    twin = LockstepMPC(mpc, compile(mpc), tol=1e-12)  # was 2.6e-9 apart at step 1
+    v = np.array([[0.0]] + [[-0.7103738446781065]] * 5)
+    traj = simulate(twin, model, 6, reference=np.tile([0.0, 0.039011279531979026], (6, 1)),
+                    measured_disturbance=v, reset=True)
+    assert "qp" in list(traj.path[:3])
+
 # Over-actuated (2 outputs, 3 inputs), N = 3, No = 1, soft output and hard input limits at
 # their bounds: once the generated step took the fast path where Python solved a QP (a
 # borderline fast-path test, the plan on a limit to rounding: a tie, now recognised by

@@ -49,6 +49,7 @@ typedef struct {
     /* the factors of ws (one spare row and column: no index the compiler doubts) */
     @P@_real J[(@PU@_NZA + 1) * (@PU@_NZA + 1)], R[(@PU@_NZA + 1) * (@PU@_NZA + 1)];
     @P@_real u[@PU@_NZA + 1], dd[@PU@_NZA], zd[@PU@_NZA], r[@PU@_NZA + 1];
+    @P@_real xs[@PU@_NZA], us[@PU@_NZA + 1];  /* the dual method's pair, while polished */
     int A[@PU@_NZA + 1];
     unsigned char act[@PU@_MIA];
 } @P@_state;

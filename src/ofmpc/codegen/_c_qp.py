@@ -234,6 +234,47 @@ static int verify(@P@_state *s, int iq)
     return res <= (real)KKT_TOL * rmax(gscale, hz) ? @PU@_OPTIMAL : @PU@_INACCURATE;
 }
 
+/* one Newton step on the final active set, from its factors J, R: the equality-constrained
+   optimum x + J1 R^{-T} (b_A - N_A' x) - J2 J2' (H x + g), then R u = J1' (H x + g) (the
+   dual method's x carries the rounding of every step it took; this one does not) */
+static void polish(@P@_state *s, int iq)
+{
+    real *x = s->v, *gr = s->dd, *y = s->r, *e = s->zd;
+    if (iq > NZ) iq = NZ;  /* never: a bound the compiler can see */
+    for (int i = 0; i < NZ; i++) gr[i] = dot(HQ + i * NZ, x, NZ) + s->g[i];
+    for (int i = 0; i < iq; i++) {
+        real acc = -slack(x, s->A[i], s->b[s->A[i]]);
+        for (int k = 0; k < i; k++) acc -= RA(k, i) * y[k];
+        y[i] = acc / RA(i, i);
+    }
+    for (int j = 0; j < NZ; j++) {
+        real acc = 0;
+        if (j >= iq)
+            for (int k = 0; k < NZ; k++) acc -= JA(k, j) * gr[k];
+        e[j] = j < iq ? y[j] : acc;
+    }
+    for (int k = 0; k < NZ; k++) x[k] += dot(&JA(k, 0), e, NZ);
+    for (int i = 0; i < NZ; i++) gr[i] = dot(HQ + i * NZ, x, NZ) + s->g[i];
+    for (int i = iq - 1; i >= 0; i--) {
+        real acc = 0;
+        for (int k = 0; k < NZ; k++) acc += JA(k, i) * gr[k];
+        for (int j = i + 1; j < iq; j++) acc -= RA(i, j) * s->u[j];
+        s->u[i] = acc / RA(i, i);
+    }
+}
+
+/* the solution: polished if the polished pair verifies, else the dual method's own */
+static int finish(@P@_state *s, int iq)
+{
+    memcpy(s->xs, s->v, sizeof s->xs);
+    memcpy(s->us, s->u, sizeof s->us);
+    polish(s, iq);
+    if (verify(s, iq) == @PU@_OPTIMAL) return @PU@_OPTIMAL;
+    memcpy(s->v, s->xs, sizeof s->xs);
+    memcpy(s->u, s->us, sizeof s->us);
+    return verify(s, iq);
+}
+
 /* one step of the dual method from the constraint ip: 1 entered, 0 a partial step,
    -1 infeasible */
 static int dual_step(@P@_state *s, int ip, int *iq)
@@ -290,7 +331,7 @@ static int qp_solve(@P@_state *s)
             real q = s->sv[i] / bscale(s->b[i]);
             if (q < worst) { worst = q; ip = i; }
         }
-        if (ip < 0) { status = verify(s, iq); break; }
+        if (ip < 0) { status = finish(s, iq); break; }
         s->u[iq] = 0;
         s->A[iq] = ip;
         int entered = 0;
