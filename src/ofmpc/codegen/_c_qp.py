@@ -23,6 +23,22 @@ QP = r"""
 
 static inline real bscale(real b) { return rmax((real)1, RABS(b)); }
 
+/* a'b with four partial sums, for the check and the polish: not latency-bound as dot()
+   (whose order the rest of the step keeps) */
+static inline real dot4(const real *a, const real *b, int n)
+{
+    real s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+    int i = 0;
+    for (; i + 3 < n; i += 4) {
+        s0 += a[i] * b[i];
+        s1 += a[i + 1] * b[i + 1];
+        s2 += a[i + 2] * b[i + 2];
+        s3 += a[i + 3] * b[i + 3];
+    }
+    for (; i < n; i++) s0 += a[i] * b[i];
+    return (s0 + s1) + (s2 + s3);
+}
+
 static inline real hyp(real a, real b)
 {
     real x = RABS(a), y = RABS(b);
@@ -222,7 +238,7 @@ static int verify(@P@_state *s, int iq)
         if (!(s->u[k] >= -(real)KKT_TOL * gscale)) return @PU@_INACCURATE;
     real *ri = s->dd;
     for (int i = 0; i < NZ; i++) {
-        real hzi = dot(HQ + i * NZ, x, NZ);
+        real hzi = dot4(HQ + i * NZ, x, NZ);
         ri[i] = hzi + g[i];
         hz = rmax(hz, RABS(hzi));
     }
@@ -241,23 +257,22 @@ static void polish(@P@_state *s, int iq)
 {
     real *x = s->v, *gr = s->dd, *y = s->r, *e = s->zd;
     if (iq > NZ) iq = NZ;  /* never: a bound the compiler can see */
-    for (int i = 0; i < NZ; i++) gr[i] = dot(HQ + i * NZ, x, NZ) + s->g[i];
+    for (int i = 0; i < NZ; i++) gr[i] = dot4(HQ + i * NZ, x, NZ) + s->g[i];
     for (int i = 0; i < iq; i++) {
         real acc = -slack(x, s->A[i], s->b[s->A[i]]);
         for (int k = 0; k < i; k++) acc -= RA(k, i) * y[k];
         y[i] = acc / RA(i, i);
     }
-    for (int j = 0; j < NZ; j++) {
-        real acc = 0;
-        if (j >= iq)
-            for (int k = 0; k < NZ; k++) acc -= JA(k, j) * gr[k];
-        e[j] = j < iq ? y[j] : acc;
-    }
-    for (int k = 0; k < NZ; k++) x[k] += dot(&JA(k, 0), e, NZ);
-    for (int i = 0; i < NZ; i++) gr[i] = dot(HQ + i * NZ, x, NZ) + s->g[i];
+    for (int j = 0; j < NZ; j++) e[j] = j < iq ? y[j] : 0;
+    for (int k = 0; k < NZ; k++)  /* e[iq:] = -J2' gr, row by row of J */
+        for (int j = iq; j < NZ; j++) e[j] -= JA(k, j) * gr[k];
+    for (int k = 0; k < NZ; k++) x[k] += dot4(&JA(k, 0), e, NZ);
+    for (int i = 0; i < NZ; i++) gr[i] = dot4(HQ + i * NZ, x, NZ) + s->g[i];
+    for (int i = 0; i < iq; i++) e[i] = 0;
+    for (int k = 0; k < NZ; k++)  /* e[:iq] = J1' gr */
+        for (int i = 0; i < iq; i++) e[i] += JA(k, i) * gr[k];
     for (int i = iq - 1; i >= 0; i--) {
-        real acc = 0;
-        for (int k = 0; k < NZ; k++) acc += JA(k, i) * gr[k];
+        real acc = e[i];
         for (int j = i + 1; j < iq; j++) acc -= RA(i, j) * s->u[j];
         s->u[i] = acc / RA(i, i);
     }

@@ -74,7 +74,7 @@ def constraints(data: RungData) -> Constraints:
 
 #: The names of the QP's code and data that each rung of the ladder has its own of.
 _RUNG_NAMES = ("JA", "RA", "bscale", "hyp", "qp_vectors", "slack", "jtn", "add_constraint",
-               "delete_constraint", "settle", "warm_start", "verify", "polish", "finish",
+               "delete_constraint", "settle", "warm_start", "verify", "polish", "finish", "dot4",
                "dual_step", "qp_solve",
                "NZ", "MI", "MC", "MH", "KG", "KGW", "KGH", "CL0", "CU0", "ROW_O", "ROW_CH",
                "MSOFT", "HQ", "J0", "CI_PTR", "CI_IDX", "CI_VAL", "CI_ROW", "CI_SIGN", "CI_B0",
