@@ -783,3 +783,28 @@ int main(void)
         expect = mpc.step(0.03 * k, 1.0, v=vk, v_preview=[vk + 0.2, vk - 0.1])
         assert float(u) == pytest.approx(float(expect[0]), abs=1e-10) and int(status) == 0
     assert lines[30] == "-1 -1 -1 30"
+
+
+@needs_cc
+def test_a_polish_that_fails_the_check_is_not_applied(monkeypatch):
+    """finish() keeps the polished pair only when it verifies: with a planted fault that
+    moves the polished point off (x[0] += 0.1), every QP step falls back on the dual
+    method's own pair, so the moves are still Python's; with the revert disabled too, the
+    planted fault shows (a control: the fault does reach the plan)."""
+    from ofmpc.codegen import _emit
+
+    polish_end = "    for (int k = 0; k < NZ; k++) x[k] += dot4(&JA(k, 0), e, NZ);\n"
+    assert polish_end in _emit.QP
+    faulty = _emit.QP.replace(polish_end, polish_end + "    x[0] += (real)0.1;\n")
+    sc = SCENARIOS["paper-limits"]()
+    w = sc.signals(200)[0]
+    monkeypatch.setattr(_emit, "QP", faulty)
+    mpc = sc.controller()
+    out = lockstep(mpc, compile(mpc), sc.plant, w, 200)
+    assert ("qp", "qp") in out.paths
+    assert out.worst <= 1e-10 and not out.disagreements
+    keep = "    if (verify(s, iq) == @PU@_OPTIMAL) return @PU@_OPTIMAL;\n"
+    assert keep in faulty
+    monkeypatch.setattr(_emit, "QP", faulty.replace(keep, "    return verify(s, iq);\n"))
+    out = lockstep(mpc, compile(mpc), sc.plant, w, 200)
+    assert out.worst > 1e-3 or out.disagreements

@@ -13,8 +13,10 @@ solve left them (they depend on ``H`` and the active normals only, not on the st
 vectors; rebuilt from ``J0`` when the last solve failed), the equality-constrained
 optimum on it computed, and constraints with negative multipliers dropped; the dual
 method continues from that pair.  Every change of the active set counts
-as one iteration, capped by ``MAXIT``; the plan is then verified (primal feasibility,
-multiplier signs, stationarity, to ``KKT_TOL``) as ``ofmpc.refine`` verifies a solver's.
+as one iteration, capped by ``MAXIT``; the plan is then polished (a Newton step on the
+final active set, kept when it verifies) and verified (primal feasibility, multiplier
+signs, each row with a multiplier on its bound, stationarity, to ``KKT_TOL``) as
+``ofmpc.refine`` verifies a solver's.
 """
 
 QP = r"""
@@ -226,7 +228,8 @@ static int warm_start(@P@_state *s, int nws)
     return settle(s, iq);
 }
 
-/* the library's check of a plan (ofmpc.refine): feasible, signs, stationary */
+/* the library's check of a plan (ofmpc.refine): feasible, signs, each row with a
+   multiplier on its bound, stationary */
 static int verify(@P@_state *s, int iq)
 {
     const real *x = s->v, *g = s->g;
@@ -234,8 +237,13 @@ static int verify(@P@_state *s, int iq)
     for (int i = 0; i < NZ; i++) gscale = rmax(gscale, RABS(g[i]));
     for (int i = 0; i < MI; i++)
         if (!(slack(x, i, s->b[i]) >= -(real)KKT_TOL * bscale(s->b[i]))) return @PU@_INACCURATE;
-    for (int k = 0; k < iq; k++)
+    for (int k = 0; k < iq; k++) {  /* signs; complementarity: a multiplier, its bound */
+        int c = s->A[k];
         if (!(s->u[k] >= -(real)KKT_TOL * gscale)) return @PU@_INACCURATE;
+        if (s->u[k] > (real)KKT_TOL * gscale
+            && !(slack(x, c, s->b[c]) <= (real)KKT_TOL * bscale(s->b[c])))
+            return @PU@_INACCURATE;
+    }
     real *ri = s->dd;
     for (int i = 0; i < NZ; i++) {
         real hzi = dot4(HQ + i * NZ, x, NZ);
