@@ -750,6 +750,34 @@ def test_bad_measured_disturbances_are_refused_with_the_state_unchanged():
 
 
 @needs_cc
+def test_v_beyond_the_data_range_is_refused_as_mpc_step_refuses_it():
+    """The generated step holds v and the preview rows it reads to DATA_RANGE as MPC.step
+    does (refused, state unchanged); a row beyond N - 1 is not read by either; the hold,
+    which builds no plan, takes what MPC.hold takes."""
+    mpc = MPC(MEASURED["mimo"], N=6, Qu=0.1, limits=LIMITS_V, data_range=1e6)
+    c = compile(mpc)
+    c.reset()
+    for k in range(4):
+        vk = np.full(2, 0.05 * k)
+        np.testing.assert_allclose(c.step(np.full(2, 0.1 * k), np.ones(2), v=vk),
+                                   mpc.step(np.full(2, 0.1 * k), np.ones(2), v=vk), atol=1e-10)
+    before = c.state_bytes()
+    read, far = np.zeros((10, 2)), np.zeros((10, 2))
+    read[4, 1] = 2e6  # row N - 2: read by the plan
+    far[5, 0] = 2e6  # row N - 1: never read
+    for case in (dict(v=[2e6, 0.0]), dict(v=[0.0, -2e6]), dict(v=[0.0, 0.0], v_preview=read)):
+        with pytest.raises(MeasurementError, match="data range"):
+            mpc.step(np.zeros(2), np.ones(2), **case)
+        with pytest.raises(MeasurementError, match="data range"):
+            c.step(np.zeros(2), np.ones(2), **case)
+        assert c.state_bytes() == before, case
+    np.testing.assert_allclose(c.step(np.zeros(2), np.ones(2), v=[1e6, 0.0], v_preview=far),
+                               mpc.step(np.zeros(2), np.ones(2), v=[1e6, 0.0], v_preview=far),
+                               atol=1e-10 * 1e6)
+    np.testing.assert_allclose(c.hold(v=[2e6, 0.0]), mpc.hold(v=[2e6, 0.0]), atol=1e-10)
+
+
+@needs_cc
 def test_a_plain_c_program_feeds_v(tmp_path):
     """The C API on its own: PREFIX_step_measured with v and a short preview, as Python;
     both w and wp, or neither, and a negative row count are REJECTED."""

@@ -237,6 +237,37 @@ def test_signal_validation():
         preview_signal([[np.nan]], 1)
 
 
+@pytest.mark.parametrize("form", ["incremental", "positional"])
+def test_v_beyond_the_data_range_is_refused_with_the_state_unchanged(form):
+    """v and the preview rows the plan reads (v_(k+1) .. v_(k+N-1)) are held to data_range
+    as y and w are (solvers misjudge QPs built from data near 1e12): MeasurementError
+    naming the argument, state unchanged; rows beyond N-1 are never read and pass."""
+    model = ofmpc.ARXModel(a=[-1.5, 0.6], b=[0.1, 0.05], bv=[0.0, 0.2, 0.1], dt=1.0)
+    lim = ofmpc.Limits(du_min=-0.3, du_max=0.3, u_min=-1.0, u_max=1.0)
+    mpc = ofmpc.MPC(model, N=6, Qu=0.1, limits=lim, form=form, data_range=1e6)
+    for k in range(4):
+        mpc.step(0.1 * k, 1.0, v=0.05 * k)
+    before = mpc.state()
+    inside = np.zeros((10, 1))
+    inside[4] = 1e6  # row N - 2, read, on the range's edge
+    far = np.zeros((10, 1))
+    far[5] = 2e6  # row N - 1 = v_(k+6): not read by the plan
+    for kw, name in ((dict(v=2e6), "v"), (dict(v=-2e6), "v"),
+                     (dict(v_preview=[0.0, 0.0, 0.0, 0.0, 2e6]), "v_preview"),
+                     (dict(v=0.0, v_preview=[[-3e6]]), "v_preview")):
+        with pytest.raises(MeasurementError, match=rf"^{name}: beyond the supported data range"):
+            mpc.step(0.3, 1.0, **kw)
+        assert mpc.k == 4 and np.array_equal(mpc.state()["history"], before["history"])
+    a, b = (ofmpc.MPC(model, N=6, Qu=0.1, limits=lim, form=form, data_range=1e6)
+            for _ in range(2))
+    a.restore(before)
+    b.restore(before)
+    u_far = a.step(0.3, 1.0, v=0.1, v_preview=far)
+    u_zero = b.step(0.3, 1.0, v=0.1, v_preview=np.zeros((10, 1)))
+    np.testing.assert_array_equal(u_far, u_zero)  # the row beyond N-1 never reaches the plan
+    assert np.isfinite(mpc.step(0.3, 1.0, v=1e6, v_preview=inside)).all()
+
+
 # -- state-space models -----------------------------------------------------------------------
 @pytest.mark.parametrize("observer", ["kalman", "measured"])
 @pytest.mark.parametrize("K", [0, 3])

@@ -109,7 +109,7 @@ def _rejected_step_changes_state(mp: pytest.MonkeyPatch) -> None:
 
 
 def _data_range_dropped(mp: pytest.MonkeyPatch) -> None:
-    mp.setattr(ctl.MPC, "_plausible", lambda self, y, w, ua: None)
+    mp.setattr(ctl.MPC, "_plausible", lambda self, y, w, ua, dist=None: None)
 
 
 def _fingerprint_ignored(mp: pytest.MonkeyPatch) -> None:

@@ -73,13 +73,23 @@ def reference(w: Any, ny: int, N: int, No: int) -> np.ndarray:
 
 
 def plausible(y: Any, w: Any, ua: np.ndarray | None, rng: float,
-              window: tuple[np.ndarray, np.ndarray]) -> None:
-    """Check the data range of ``y``, ``w`` and the plausibility window of ``u_applied``.
+              window: tuple[np.ndarray, np.ndarray],
+              dist: dict[str, np.ndarray] | None = None, rows: int = 0) -> None:
+    """Check the data range of ``y``, ``w``, ``v``, ``v_preview`` and the window of ``u_applied``.
 
     Solvers misjudge feasible QPs built from data near 1e12 (the option ``data_range``);
-    ``u_applied`` beyond its window is a wiring error, not a measurement.
+    ``u_applied`` beyond its window is a wiring error, not a measurement.  ``dist`` holds
+    the validated ``v``/``v_preview`` of the step; of the preview, the first ``rows`` rows
+    (``v_{k+1} .. v_{k+N-1}``, those the plan reads) are held to the range, the rest only
+    to being finite (as they were validated).
     """
-    for name, value in (("y", y), ("w", w)):
+    values: list[tuple[str, Any]] = [("y", y), ("w", w)]
+    if dist:
+        values += [(name, dist[name] if name == "v" else dist[name][:rows])
+                   for name in ("v", "v_preview") if name in dist]
+    for name, value in values:
+        if type(value) is np.ndarray and not value.size:
+            continue
         size = abs(value) if type(value) in (float, int) else (
             abs(float(value[0])) if value.shape == (1,) else float(np.abs(value).max()))
         if size > rng:

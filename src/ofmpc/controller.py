@@ -243,13 +243,15 @@ class MPC(Configurable, Persistence, Stepping):
     def _reference(self, w: Any) -> np.ndarray:
         return reference(w, self.ny, self.N, self.No)
 
-    def _plausible(self, y: Any, w: Any, ua: np.ndarray | None) -> None:
+    def _plausible(self, y: Any, w: Any, ua: np.ndarray | None,
+                   dist: dict[str, np.ndarray] | None = None) -> None:
         """Check the data range and the plausibility window of ``u_applied``.
 
         The data range is the option ``data_range`` (solvers misjudge feasible QPs built
-        from data near 1e12).  The controller's state is unchanged.
+        from data near 1e12); it holds for ``y``, ``w``, ``v`` and the rows of
+        ``v_preview`` the plan reads.  The controller's state is unchanged.
         """
-        plausible(y, w, ua, self._options["data_range"], self._u_window)
+        plausible(y, w, ua, self._options["data_range"], self._u_window, dist, self.N - 1)
 
     # -- the control step -----------------------------------------------------------------
     def step(
@@ -283,8 +285,8 @@ class MPC(Configurable, Persistence, Stepping):
         ------
         MeasurementError
             A wrongly shaped, non-real or non-finite ``y``, ``w``, ``v``, ``v_preview`` or
-            ``u_applied``, an
-            entry beyond ``1e150`` in magnitude, or data that make the plan overflow; the
+            ``u_applied``, a value beyond the option ``data_range`` (``v_preview``: in the
+            rows the plan reads), or data that make the plan overflow; the
             controller's state is left exactly as it was (retry, or :meth:`hold`).
         InvalidOptionError
             ``time_limit`` is not ``None`` or a positive number; state unchanged.
@@ -318,7 +320,7 @@ class MPC(Configurable, Persistence, Stepping):
         ua = None if u_applied is None else self._signal(u_applied, nu, "u_applied")
         dist = None if v is None and v_preview is None else measured_disturbance(
             pred, v, v_preview)
-        self._plausible(yk, w if wk is None else wk, ua)
+        self._plausible(yk, w if wk is None else wk, ua, dist)
         limit = self._options["time_limit"]
         if time_limit is not None:
             limit = time_limit_option(time_limit)

@@ -12,10 +12,10 @@ filter ``T`` their filtered values ``v^f_{k-1} .. v^f_{k-p}``, then the preview
 #: placed after ``push_input``; emitted for every controller (no-ops for ``NDV = 0``).
 MEASURE = r"""
 #if !NDV  /* no measured disturbances: v, vp are NULL, nvp 0 */
-#define V_OK(v, vp, nvp) ((void)(v), (void)(vp), (nvp) == 0)
+#define V_OK(v, vp, nvp, lim) ((void)(v), (void)(vp), (void)(lim), (nvp) == 0)
 #define MEASURE_V(h, out, v, vp, nvp, primed) ((void)0)
 #else
-#define V_OK(v, vp, nvp) v_ok(v, vp, nvp)
+#define V_OK(v, vp, nvp, lim) v_ok(v, vp, nvp, lim)
 #define MEASURE_V(h, out, v, vp, nvp, primed) measure_v(h, out, v, vp, nvp, primed)
 /* ofmpc.disturbance.measure: v_k (NULL: the last one held) shifted into the v slots (a
    bumpless start unprimed), its filtered value with T; the preview slots v_{k+j} - v_k
@@ -53,11 +53,12 @@ static void measure_v(const real *h, real *out, const real *v, const real *vp, i
     }
 }
 
-/* v (NDV) and the first min(nvp, N-1) preview rows finite and at most MAX_ABS */
-static int v_ok(const real *v, const real *vp, int nvp)
+/* v (NDV) and the first min(nvp, N-1) preview rows (those the plan reads) finite and at
+   most lim in magnitude (the step: DATA_RANGE, as y and w; the hold: MAX_ABS) */
+static int v_ok(const real *v, const real *vp, int nvp, real lim)
 {
-    return nvp >= 0 && (!v || bounded(v, NDV, (real)MAX_ABS))
-           && (!vp || bounded(vp, (nvp < NP - 1 ? nvp : NP - 1) * NDV, (real)MAX_ABS))
+    return nvp >= 0 && (!v || bounded(v, NDV, lim))
+           && (!vp || bounded(vp, (nvp < NP - 1 ? nvp : NP - 1) * NDV, lim))
            && (vp || nvp == 0);
 }
 #endif
@@ -80,8 +81,9 @@ int @P@_hold_measured(@P@_state *s, const real *y, const real *v, real *u)
 #: The header's declarations of :data:`API`.
 HEADER_API = r"""/* Measured disturbances (@PU@_NDV values each): v is v_k (NULL: the last one
    held); vp holds nvp rows v_{k+1}, v_{k+2}, ... (NULL with nvp = 0: no preview; rows beyond
-   N-1 are not read, a short preview holds its last row). One of w (NY) and wp (NWY) is
-   given, the other NULL (as @P@_step_applied and @P@_step_preview). */
+   N-1 are not read, a short preview holds its last row; v and the rows read beyond the
+   data range: REJECTED, as y and w). One of w (NY) and wp (NWY) is given, the other NULL
+   (as @P@_step_applied and @P@_step_preview). */
 #define @PU@_NDV @NDV@
 int @P@_step_measured(@P@_state *s, const @P@_real *y, const @P@_real *w,
                       const @P@_real *wp, const @P@_real *v, const @P@_real *vp, int nvp,

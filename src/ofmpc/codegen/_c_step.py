@@ -307,7 +307,8 @@ static int step(@P@_state *s, const real *y, const real *w, const real *wp, cons
     real *hn = s->d + NY;
     int path = @PU@_PATH_UNCONSTRAINED, status = @PU@_OPTIMAL;
     if (!bounded(y, NY, (real)DATA_RANGE) || (w && !bounded(w, NY, (real)DATA_RANGE))
-        || (wp && !bounded(wp, NWY, (real)DATA_RANGE)) || !V_OK(v, vp, nvp))
+        || (wp && !bounded(wp, NWY, (real)DATA_RANGE))
+        || !V_OK(v, vp, nvp, (real)DATA_RANGE))
         return @PU@_REJECTED;
     if (u_applied)
         for (int i = 0; i < NU; i++)
@@ -370,7 +371,8 @@ int @P@_step_preview(@P@_state *s, const real *y, const real *wp, const real *u_
 static int hold(@P@_state *s, const real *y, const real *v, real *u)
 {
     real yk[NY];
-    if ((y && !bounded(y, NY, (real)MAX_ABS)) || !V_OK(v, 0, 0)) return @PU@_REJECTED;
+    if ((y && !bounded(y, NY, (real)MAX_ABS)) || !V_OK(v, 0, 0, (real)MAX_ABS))
+        return @PU@_REJECTED;
     for (int i = 0; i < NY; i++) yk[i] = y ? y[i] : s->h[i];
     measure(s->h, s->d, yk, s->primed);
     MEASURE_V(s->h, s->d, v, 0, 0, s->primed);
