@@ -221,6 +221,36 @@ def test_daqp_s_certified_plan_is_the_general_way_s_on_drawn_qps(seed, nz, m):
 
 
 @needs_daqp
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31), nz=st.integers(1, 7), m=st.integers(1, 40),
+       size=st.sampled_from([1.0, 3e3, 1e5]), off=st.sampled_from([0.0, 1e-9, 1e-3]))
+def test_the_per_equation_test_is_the_stationarity_measure(seed, nz, m, size, off):
+    """The certificate's one-product measure (``|[H, R^T]| |[x; y]|``) is
+    ``_eqsolve.stationarity``'s on the active rows, to rounding: at DAQP's optimum of
+    drawn QPs of data of size 1..1e5 and at points moved off it (stacked and split
+    products: up to 40 rows)."""
+    from ofmpc._certificate import _per_equation
+    from ofmpc._eqsolve import stationarity
+
+    H, C, lb, ub, l, u, g = _random_qp(seed, nz, m)  # noqa: E741
+    lb, ub, l, u, g = lb * size, ub * size, l * size, u * size, g * size  # noqa: E741
+    backend = get_backend("daqp")
+    backend.setup(QPData(H=H, g=g, C=C, l=l, u=u, lb=lb, ub=ub))
+    sol = backend.solve(g, l, u, lb, ub)
+    if sol.status is not Status.OPTIMAL:
+        return
+    check = ActiveSetCheck(H, C, lb, ub, np.linalg.cholesky(H))
+    x = sol.x + off * size * np.random.default_rng(seed).standard_normal(nz)
+    box = sol.y_box if check.nb == nz else sol.y_box.take(check._box)  # as certified
+    xy = np.concatenate((x, box, sol.y_rows))
+    grad = H @ x + g + check.rows.T @ xy[nz:]
+    A = np.flatnonzero(xy[nz:])
+    want = stationarity(check._terms, x, g, A, xy[nz:][A])
+    got = _per_equation(check._cert[2], grad, g, xy)
+    assert got == pytest.approx(want, rel=1e-9, abs=1e-15)
+
+
+@needs_daqp
 @needs_osqp
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31), nz=st.integers(1, 7), m=st.integers(1, 6))

@@ -26,6 +26,7 @@ primal and complementarity tests at ``min(s tol, kkt_tol)``, which passes both t
   exactly zero;
 * stationarity: ``||H x + g + C^T y||_2 <= tol``, and where that fails, each equation
   within ``tol`` of the size of its own terms, ``max(1, |g_i| + (|H| |x| + |R^T| |y|)_i)``
+  (one product with ``|[H, R^T]|``, built at set-up)
   (a scale common to all equations, such as ``max|g|``, passed OSQP's point 1.3e-3 off in
   a flat direction: the soft limits' weights, 5e3, set it).
 
@@ -57,20 +58,22 @@ __all__ = ["ROUNDING", "certified", "certifier"]
 _STACK_MAX = 4096
 
 
-def certifier(H: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, bool]:
-    """The certificate's product matrix for ``H`` and the check's rows ``R``.
+def certifier(H: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, bool, np.ndarray]:
+    """The certificate's product matrices for ``H`` and the check's rows ``R``.
 
     ``[[H, R^T], [0, I], [0, -I]]`` (``stacked``: ``M [x; y] = [H x + R^T y; y; -y]``) when
-    small, else ``[H, R^T]``.
+    small, else ``[H, R^T]``; and ``|[H, R^T]|``, whose product with ``|[x; y]|`` gives
+    the terms' sizes of each stationarity equation.
     """
     nz, nr = H.shape[0], rows.shape[0]
     top = np.ascontiguousarray(np.hstack([H, rows.T]))
+    size = np.abs(top)
     stacked = (nz + 2 * nr) * (nz + nr) <= _STACK_MAX
     if not stacked:
-        return top, False
+        return top, False, size
     eye = np.eye(nr)
     low = np.hstack([np.zeros((2 * nr, nz)), np.vstack([eye, -eye])])
-    return np.ascontiguousarray(np.vstack([top, low])), True
+    return np.ascontiguousarray(np.vstack([top, low])), True, size
 
 
 def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray,
@@ -96,7 +99,7 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
         if not _MAX(-gap / scale, initial=0.0) <= tol or not _Map._primal(E, gap) <= check.tol:
             return None  # (NaN fails)
     xy = np.concatenate((x, y_box, y_rows) if nb == nz else (x, y_box.take(check._box), y_rows))
-    M, stacked = check._cert
+    M, stacked, size = check._cert
     out = M.dot(xy)
     if stacked:  # out = [H x + R^T y; y; -y]
         y2 = out[nz:]
@@ -113,7 +116,7 @@ def certified(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray, E: np.ndarray
             return None  # (inf / 1e300: refused)
     grad = out[:nz]
     grad += g
-    if not grad.dot(grad) <= tol * tol and not _stationarity(check, x, g, xy) <= tol:
+    if not grad.dot(grad) <= tol * tol and not _per_equation(size, grad, g, xy) <= tol:
         return None
     return Verdict._lazy(x.copy(), None, None, (_residuals, check, E, gap, xy))
 
@@ -133,6 +136,22 @@ def _row_scale(check: ActiveSetCheck, E: np.ndarray, x: np.ndarray,
     xmax = float(_MAX(np.abs(x), initial=0.0))
     size = np.maximum(np.abs(E[x.size :]), check._row_norms * xmax)
     return np.clip(size, max(1.0, unit), 1e300)
+
+
+def _per_equation(size: np.ndarray, grad: np.ndarray, g: np.ndarray,
+                  xy: np.ndarray) -> float:
+    """:func:`ofmpc._eqsolve.stationarity`'s measure of ``grad = H x + g + R^T y``.
+
+    ``max_i |grad_i| / max(1, |g_i| + (|H| |x| + |R^T| |y|)_i)`` with ``size = |[H, R^T]|``
+    (built at set-up): one product with ``|[x; y]|``, where rows of zero multiplier add
+    nothing, in place of the active rows' gathered ``|R_A^T| |y_A|``.  Large data fail the
+    unscaled norm, so every QP step of theirs takes this test (3e3: 45 of 384 paper-limits
+    steps, 1045 of 1048 mimo4 steps; 16-18 us each the gathered way).  NaN fails.
+    """
+    scale = size.dot(np.abs(xy))
+    scale += np.abs(g)
+    np.maximum(scale, 1.0, out=scale)
+    return float(_MAX(np.abs(grad) / scale, initial=0.0))
 
 
 def _stationarity(check: ActiveSetCheck, x: np.ndarray, g: np.ndarray,
