@@ -171,9 +171,11 @@ def test_scaled_solves_keep_their_multipliers_and_large_data_are_certified(monke
 
     def scaled(backend, ws, warm, budget):
         res, unit = solve(backend, ws, warm, budget)
-        if unit != 1.0:
+        if unit != 1.0:  # the lean answer (x, ..., y_box, y_rows) or a Solution
+            x, y_box, y_rows = ((res[0], res[5], res[6]) if type(res) is tuple
+                                else (res.x, res.y_box, res.y_rows))
             D = ws.data
-            kkt = D.H @ res.x + ws.g + D.C.T @ res.y_rows + res.y_box
+            kkt = D.H @ x + ws.g + D.C.T @ y_rows + y_box
             solves.append((unit, float(np.abs(kkt).max()), float(np.abs(ws.g).max())))
         return res, unit
 
@@ -189,6 +191,46 @@ def test_scaled_solves_keep_their_multipliers_and_large_data_are_certified(monke
     qp = paths.count("qp")
     assert qp > 50 and len(calls) == qp and all(calls)
     assert solves and all(unit > 1e3 and kkt <= 1e-9 * gmax for unit, kkt, gmax in solves)
+
+
+@needs_daqp
+def test_a_scaled_point_that_overflows_in_the_qp_s_units_is_refused(monkeypatch):
+    """The scaled solve returns DAQP's lean answer scaled back by ``s``; a point whose
+    scaled-back size is not finite (``x s`` overflowing, or its norm) comes back as a
+    :class:`Solution`, not as the lean tuple (which promises a finite point), and the
+    check refuses it with the reason; a finite one comes back as the tuple, equal to the
+    plan the step applied."""
+    from ofmpc import _ladder
+
+    S = 3e4  # beyond SCALE_FROM: solved in scaled units
+    model = ofmpc.ARXModel(a=[-1.81, 0.82], b=[0.0047, 0.0044], dt=0.1)
+    lim = ofmpc.Limits(du_min=-0.5 * S, du_max=0.5 * S, u_min=-1.0 * S, u_max=2.5 * S)
+    mpc = ofmpc.MPC(model, N=10, Nu=10, Qu=0.1, limits=lim, solver="daqp")
+    y1 = y2 = u1 = u2 = 0.0
+    while True:
+        y = 0.0047 * u1 + 0.0044 * u2 + 1.81 * y1 - 0.82 * y2
+        u = float(mpc.step(y, S)[0])
+        u2, u1, y2, y1 = u1, u, y1, y
+        if mpc.last.path == "qp":
+            break
+    assert "(scaled 1/" in mpc.last.raw_status
+    rung = mpc._rungs[0]
+    backend = mpc.qp
+    res, unit = _ladder.scaled_solve(backend, rung.workspace, None, None)
+    assert type(res) is tuple and unit > 1.0  # the same QP again: the same plan
+    np.testing.assert_allclose(res[0], mpc.last.z, rtol=0, atol=1e-9 * S)
+    lean = backend.solve_lean
+    for fault in (1e308, 1e300):  # x s not finite; x s finite, its norm not
+        monkeypatch.setattr(backend, "solve_lean",
+                            lambda *a, f=fault: (lean(*a)[0] * f, *lean(*a)[1:]))
+        with np.errstate(over="ignore"):  # the planted fault's overflow
+            res, unit = _ladder.scaled_solve(backend, rung.workspace, None, None)
+        assert type(res) is not tuple and unit > 1.0
+        verdict, _, why, *_ = _ladder._verify(rung, res, True, None, unit)
+        if fault == 1e308:
+            assert verdict is None and "not a finite vector" in why, why
+        else:  # the check's own solve may find the optimum: then it is the step's plan
+            assert verdict is None or np.abs(verdict.z - mpc.last.z).max() <= 1e-9 * S
 
 
 def test_multipliers_of_the_wrong_shape_or_none_are_no_certificate():

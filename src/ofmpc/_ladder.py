@@ -257,7 +257,8 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     point.  Solvers misjudged feasible QPs built from data of 1e8 and more (Clarabel:
     every step failed); scaled, they solve them.  The point (and a stopped solve's last
     iterate) and the multipliers come back in the QP's units.
-    Unscaled, the answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple).
+    The answer is :meth:`Backend.solve_lean`'s (a usable point as a tuple, scaled back
+    when it stays finite; else a :class:`Solution`), scaled or not.
     Returns the answer and ``s`` (1.0 unscaled): the point is exact at best to ``s`` times
     the rounding (the optimality check's certificate allows for it).
     """
@@ -265,8 +266,19 @@ def scaled_solve(backend: Backend, ws: StepWorkspace, warm: np.ndarray | None,
     if not ws.exceeds(SCALE_FROM):  # the vectors are the library's own: the trusted entry
         return backend.solve_lean(ws.g, ws.l, ws.u, D.lb, D.ub, warm, budget), 1.0
     s = 2.0 ** math.frexp(ws.data_scale())[1]
-    sol = backend.solve_trusted(ws.g / s, ws.l / s, ws.u / s, D.lb / s, D.ub / s,
-                                None if warm is None else warm / s, budget)
+    out = backend.solve_lean(ws.g / s, ws.l / s, ws.u / s, D.lb / s, D.ub / s,
+                             None if warm is None else warm / s, budget)
+    if type(out) is tuple:  # a finite point: the lean answer, in the QP's units
+        x, status, text, iterations, seconds, y_box, y_rows = out
+        x = x * s
+        text = f"{text} (scaled 1/{s:g})"
+        y_box = None if y_box is None else y_box * s
+        y_rows = None if y_rows is None else y_rows * s
+        if math.isfinite(x.dot(x)):
+            return (x, status, text, iterations, seconds, y_box, y_rows), s
+        return Solution(x=x, status=status, raw_status=text, iterations=iterations,
+                        solve_time=seconds, y_rows=y_rows, y_box=y_box), s
+    sol = cast(Solution, out)
     cand = None if sol.candidate is None else sol.candidate * s
     # its KKT conditions times s are the QP's: the multipliers scale as z (exactly), so
     # an active-set solver's duals still certify the point (mpc.qp.exact_duals)
