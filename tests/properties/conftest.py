@@ -96,15 +96,21 @@ def offset_free_with_limits(mpc, plant, **signals):
     """``assert_offset_free`` for a drawn controller with limits: a loop proved held at rest
     off its target by its limits (``StalledOnLimits``: the horizon's own optimum, every
     plan verified and re-solved by another backend, the target reachable) is the
-    finite-horizon hazard of test_regressions.py, not a fault: counted as an event, and
-    the report is None.  Any other failure fails the test."""
+    finite-horizon hazard of test_regressions.py, not a fault; so is one proved to drift
+    along inputs the model gives no steady-state effect while a limit holds another
+    (``DriftsOnLimits``: the cost weights only the increments, and the plant's mismatch
+    there moves y; test_disturbance_invariants.py).  Both are counted as events, and the
+    report is None.  Any other failure fails the test."""
     from hypothesis import event
 
-    from ofmpc.testing import StalledOnLimits
+    from ofmpc.testing import DriftsOnLimits, StalledOnLimits
     from ofmpc.testing import invariants as inv
 
     try:
         return inv.assert_offset_free(mpc, plant, **signals)
     except StalledOnLimits:
         event("at rest on a limit off the target: the horizon's optimum (StalledOnLimits)")
+        return None
+    except DriftsOnLimits:
+        event("drifting where the model sees no steady-state effect (DriftsOnLimits)")
         return None

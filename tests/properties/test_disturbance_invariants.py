@@ -449,6 +449,92 @@ def test_a_rest_off_target_is_a_failure_unless_proved_held_by_the_limits(monkeyp
     assert not isinstance(exc.value, StalledOnLimits)
 
 
+# Found by the nightly profile: a 1 x 2 model whose second input has no steady-state
+# effect (B_1 + B_2 = 0 in its column), the plant's 0.094; N = 2, Nu = 1, a measured
+# disturbance stepping to 1.  The first input's rate limit (0.25) makes the QP use the
+# second for the transient, which leaves the plant needing more of the first than u_max;
+# with it on u_max, each step lifts y for a sample by moving the second input down (the
+# model sees no lasting effect), the plant's output sinks further, and the second input
+# ramps at its rate limit for ever.  With the model as its plant the loop settles on
+# target.  Every longer horizon tried (N up to 20, Nu up to 3) drifts the same way: the
+# cost weights only the error and the increments (DriftsOnLimits).
+_NULL_B = [[[0.5, -0.35355339059327373]], [[0.5, 0.35355339059327373]]]
+_NULL_PLANT_B = [[[0.5137293696318805, -0.33982402096139314]],
+                 [[0.5800206303681195, 0.43357402096139314]]]
+
+
+def _null_drift(plant_b=_NULL_PLANT_B):
+    from ofmpc import ARXModel, Limits
+    from ofmpc.testing._cases import Scenario, Tuning
+
+    zero, bv = [[[0.0]], [[0.0]]], [[[-0.5]], [[-0.5]]]
+    model = ARXModel(A=zero, B=_NULL_B, Bv=bv)
+    v = np.ones((80, 1))
+    v[0] = 0.0
+    return Scenario(model=model, plant=ARXModel(A=zero, B=plant_b, Bv=bv),
+                    tuning=Tuning(N=2, Nu=1, No=0, Qy=1.0, Qu=0.5), steps=80,
+                    reference=np.zeros((80, 1)), input_disturbance=np.zeros((80, 2)),
+                    output_disturbance=np.zeros((80, 1)), measured_disturbance=v,
+                    limits=Limits(du_min=[-1.0, -1.0], du_max=[0.25, 0.25],
+                                  u_min=[-1.0, -np.inf], u_max=[1.032617504051864, np.inf]))
+
+
+@needs_qp
+def test_an_input_the_model_deems_without_steady_state_effect_drifts_on_a_limit():
+    """The harness proves the drift (comment above) and names the drifting input and the
+    one on its limit; with the model as its plant the same loop is offset-free."""
+    from ofmpc.testing import DriftsOnLimits
+
+    s = _null_drift()
+    with pytest.raises(DriftsOnLimits, match=r"inputs \[1\] drift .* inputs \[0\] on an "
+                       r"amplitude limit") as exc:
+        inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)
+    np.testing.assert_allclose(exc.value.drift, [0.0, -1.0], atol=1e-12)  # its rate limit
+    np.testing.assert_allclose(exc.value.model_gain, [0.0], atol=1e-15)
+    np.testing.assert_allclose(exc.value.plant_gain, [-0.09375], rtol=1e-9)
+    assert exc.value.checked_by
+    inv.assert_offset_free(s.mpc(solver="daqp"), s.model, **s.signals)
+
+
+@needs_qp
+@pytest.mark.parametrize("fault", ["the model sees it", "another optimum", "a fallback",
+                                   "not one way"])
+def test_a_loop_that_does_not_settle_is_a_failure_unless_proved_a_drift(monkeypatch, fault):
+    """The diagnosis asks each of its conditions: where the model's gain sees the drift
+    (read as the plant's), where the QP formed the long way has another optimum (its
+    reference moved the other way: the plan's vertex stays optimal for a small move), where a
+    step of the tail is not a verified QP plan, or where the inputs do not move the same
+    way on every sample of the tail, the loop that does not settle is an ordinary
+    failure, not DriftsOnLimits."""
+    import dataclasses
+
+    from ofmpc.testing import DriftsOnLimits, _closed_loop, _rest
+
+    if fault == "the model sees it":
+        real_gains = _rest._gains
+        s0 = _null_drift()
+        monkeypatch.setattr(_rest, "_gains", lambda m, nu: real_gains(s0.plant, nu))
+    elif fault == "another optimum":
+        real = _rest.qp_vectors
+        monkeypatch.setattr(_rest, "qp_vectors", lambda P, h, w, u: real(P, h, w - 5.0, u))
+    else:
+        real_run = _closed_loop.run
+
+        def run(*a, **kw):
+            traj, recs = real_run(*a, **kw)
+            if fault == "a fallback":
+                recs[-1] = dataclasses.replace(recs[-1], info=_Fallback(recs[-1].info))
+            else:
+                traj.du[-3] = -traj.du[-3]
+            return traj, recs
+
+        monkeypatch.setattr(_closed_loop, "run", run)
+    s = _null_drift()
+    with pytest.raises(AssertionError, match="offset-free tracking failed") as exc:
+        inv.assert_offset_free(s.mpc(solver="daqp"), s.plant, **s.signals)
+    assert not isinstance(exc.value, DriftsOnLimits)
+
+
 class _Fallback:
     """A step record's info read as a fallback step's (the rest unchanged)."""
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 from . import analysis, invariants, oracle, tolerances
-from ._rest import StalledOnLimits
+from ._rest import DriftsOnLimits, StalledOnLimits
 from .analysis import closed_loop_poles, closed_loop_radius, linear_law, steady_state_input
 from .invariants import (
     Report,
@@ -41,6 +41,7 @@ from .tolerances import TOLERANCES, Tolerance, tolerance_for
 
 __all__ = [
     "Report",
+    "DriftsOnLimits",
     "StalledOnLimits",
     "TOLERANCES",
     "Tolerance",

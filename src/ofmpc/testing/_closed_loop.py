@@ -20,7 +20,7 @@ from ._report import BAD_PATHS as _BAD_PATHS
 from ._report import Report
 from ._report import fmt as _fmt
 from ._report import signals as _signals
-from ._rest import REST, contraction, further_steps, stalled_on_limits
+from ._rest import REST, contraction, drifts_on_limits, further_steps, stalled_on_limits
 from ._runs import StepRecord, run
 from .analysis import closed_loop_radius
 
@@ -186,7 +186,9 @@ def assert_offset_free(
     limits): offset-free tracking is then not claimed.  Raises
     :class:`~ofmpc.testing.StalledOnLimits` (an ``AssertionError``) for a loop at rest
     off its target that is proved held there by its limits, the horizon's own optimum (a
-    constrained equilibrium: a longer horizon removes it; ``ofmpc.testing._rest``).
+    constrained equilibrium: a longer horizon removes it; ``ofmpc.testing._rest``), and
+    :class:`~ofmpc.testing.DriftsOnLimits` for one that never settles, proved to drift
+    along inputs the model gives no steady-state effect while a limit holds another.
     """
     plant = mpc.model if plant is None else plant
     tail = max(10, mpc.N) if tail is None else tail
@@ -243,6 +245,9 @@ def assert_offset_free(
         stalled = stalled_on_limits(mpc, recs, traj, tail, scale)
         if stalled is not None:
             raise stalled
+        drift = drifts_on_limits(mpc, plant, recs, traj, tail, scale)
+        if drift is not None:
+            raise drift
         k, c = np.unravel_index(int(np.argmax(np.abs(e))), e.shape)
         raise AssertionError(
             f"offset-free tracking failed ({mpc.form}, N={mpc.N}, Nu={mpc.Nu}, No={mpc.No}): "

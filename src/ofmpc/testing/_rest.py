@@ -23,6 +23,18 @@ from doing so within the run, and this module tells them apart from a fault:
   (which stays) meets and matches in cost to 1e-7.
   Anything less is a failure, reported as one; so is a loop with output limits, whose
   slacks are the controller's own formulation.
+* **A drift the model cannot see** (:class:`DriftsOnLimits`).  The cost (eq. 23-26)
+  weights the tracking error and the increments only, so an input direction to which the
+  model gives no steady-state effect (an over-actuated model's null space of its gain) is
+  held by nothing but ``Qu``.  Where the plant's gain there is not zero, a move along it
+  that lifts ``y`` for a sample leaves the plant's output lower for good; with another
+  input on its limit the loop can repeat it every step and never settle (found by the
+  nightly profile: a 1 x 2 model whose second input has gain 0, the plant's 0.094, the
+  first input on ``u_max``).  :func:`drifts_on_limits` asks for it: every plan of the
+  tail a verified QP plan, the inputs moving the same way on every sample of the tail,
+  not slowing, along a direction the model's gain (``mpc.model``, not the predictor)
+  sends to zero and the plant's does not, an input on an amplitude limit, and the last
+  step's plan the optimum of its QP formed the long way (as above).
 """
 
 from __future__ import annotations
@@ -32,11 +44,12 @@ from typing import Any
 
 import numpy as np
 
+from ._limits import _gains
 from ._report import fmt as _fmt
 from .oracle import lstsq_plan, qp_vectors
 
-__all__ = ["REST", "StalledOnLimits", "contraction", "further_steps", "stalled_on_limits",
-           "user_limits"]
+__all__ = ["REST", "DriftsOnLimits", "StalledOnLimits", "contraction", "drifts_on_limits",
+           "further_steps", "stalled_on_limits", "user_limits"]
 
 #: A loop is at rest when its moves and its outputs' spread over the tail are within this,
 #: relative to the size of the signals.
@@ -59,6 +72,23 @@ class StalledOnLimits(AssertionError):
                  checked_by: str) -> None:
         super().__init__(message)
         self.error, self.du_free, self.checked_by = error, du_free, checked_by
+
+
+class DriftsOnLimits(AssertionError):
+    """The loop does not settle: inputs drift where the model sees no steady-state effect.
+
+    Raised by :func:`~ofmpc.testing.invariants.assert_offset_free` only when the
+    diagnosis of the module docstring holds in full; ``drift`` is the inputs' move per
+    sample at the end, ``model_gain`` and ``plant_gain`` the steady-state effect of a unit
+    move along it in the model and in the plant, ``checked_by`` the backend that re-solved
+    the last step's QP.
+    """
+
+    def __init__(self, message: str, drift: np.ndarray, model_gain: np.ndarray,
+                 plant_gain: np.ndarray, checked_by: str) -> None:
+        super().__init__(message)
+        self.drift, self.model_gain, self.plant_gain = drift, model_gain, plant_gain
+        self.checked_by = checked_by
 
 
 def contraction(e: np.ndarray) -> float:
@@ -134,6 +164,63 @@ def stalled_on_limits(mpc: Any, recs: list[Any], traj: Any, tail: int,
         f"while the plan without limits would move by "
         f"{_fmt(du_free)}. The limits allow the target; a longer N or Nu lets the horizon "
         f"see the way there.", e, du_free, checked_by)
+
+
+def drifts_on_limits(mpc: Any, plant: Any, recs: list[Any], traj: Any, tail: int,
+                     scale: float) -> DriftsOnLimits | None:
+    """The diagnosis of a drift the model cannot see (module docstring), or None.
+
+    ``plant``: the loop's plant (its steady-state gain, as ``steady_state_allowed``
+    reads it); the rest as :func:`stalled_on_limits`.
+    """
+    if mpc.limits is None or len(recs) < tail or tail < 2:
+        return None
+    if any(r.info.path != "qp" for r in recs[-tail:]):
+        return None  # a fallback or the unconstrained law in the tail: a fault
+    nu = mpc.nu
+    move = traj.u[-1] - traj.u[-tail]
+    size = float(np.linalg.norm(move))
+    if not size > REST * scale * tail:
+        return None  # not drifting
+    d = move / size
+    along = traj.du[-tail + 1 :] @ d
+    if not ((along > 0.0).all() and along[-1] >= 0.5 * along[0]):
+        return None  # not one way on every sample, or slowing down: not a drift
+    Km, Kp = _gains(mpc.model, nu)[0], _gains(plant, nu)[0]
+    if Km is None or Kp is None or Km.shape != Kp.shape:
+        return None
+    km, kp = Km @ d, Kp @ d
+    if not (np.linalg.norm(km) <= 1e-9 * max(1.0, float(np.abs(Km).max()))
+            and np.linalg.norm(kp) > 1e-6 * max(1.0, float(np.abs(Kp).max()))):
+        return None  # the model sees the drift (its law would hold it), or the plant not
+    lim = mpc.limits.resolve(nu, mpc.ny)
+    u = traj.u[-1]
+    on = np.flatnonzero((np.abs(u - lim.u_min) <= 1e-9 * scale)
+                        | (np.abs(u - lim.u_max) <= 1e-9 * scale))
+    if not on.size:
+        return None  # no input held by a limit: the linear loop, which the harness sized
+    last = recs[-1]
+    info = last.info
+    P = getattr(info, "data", None)
+    if P is None or not hasattr(P, "qp_data"):
+        return None
+    checked_by, _, gap = _resolve(mpc, P, info.history, info.reference, last.u_prev,
+                                  info.backend, info.z)
+    if checked_by is None or not gap <= 1e-7:
+        return None  # the loop's plan is not the optimum of the user's limits
+    step = traj.du[-1]
+    moving = np.flatnonzero(np.abs(d) > 1e-6)
+    return DriftsOnLimits(
+        f"offset-free tracking failed ({mpc.form}, N={mpc.N}, Nu={mpc.Nu}, No={mpc.No}): the "
+        f"loop does not settle: inputs {moving.tolist()} drift (du = {_fmt(step)} per "
+        f"sample at the end, u = {_fmt(u)}, inputs {on.tolist()} on an amplitude limit) "
+        f"along a direction the model gives no steady-state effect (model gain times it "
+        f"{_fmt(km)}, the plant's {_fmt(kp)}); every plan of the last {tail} samples was a "
+        f"verified QP plan, as optimal as {checked_by}'s plan of the last step's QP formed "
+        f"the long way (relative cost gap {gap:.1g}). The cost weights only the error and "
+        f"the increments: nothing holds an input the model deems without steady-state "
+        f"effect, and the plant's mismatch there moves y (a model with the plant's "
+        f"steady-state gain leaves no such direction).", step, km, kp, checked_by)
 
 
 def _resolve(mpc: Any, P: Any, h: np.ndarray, w: np.ndarray, u_prev: np.ndarray,

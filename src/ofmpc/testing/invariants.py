@@ -37,12 +37,13 @@ from ._comparisons import (
 from ._limits import steady_state_allowed
 from ._report import Report
 from ._report import fmt as _fmt
-from ._rest import StalledOnLimits
+from ._rest import DriftsOnLimits, StalledOnLimits
 from ._runs import rebuild
 from .tolerances import tolerance_for
 
 __all__ = [
     "Report",
+    "DriftsOnLimits",
     "StalledOnLimits",
     "assert_backends_agree",
     "assert_incremental_bookkeeping",
