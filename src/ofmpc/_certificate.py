@@ -26,9 +26,9 @@ primal and complementarity tests at ``min(s tol, kkt_tol)``, which passes both t
   exactly zero;
 * stationarity: ``||H x + g + C^T y||_2 <= tol``, and where that fails, each equation
   within ``tol`` of the size of its own terms, ``max(1, |g_i| + (|H| |x| + |R^T| |y|)_i)``
-  (one product with ``|[H, R^T]|``, built at set-up)
-  (a scale common to all equations, such as ``max|g|``, passed OSQP's point 1.3e-3 off in
-  a flat direction: the soft limits' weights, 5e3, set it).
+  (one product with ``|[H, R^T]|``, built at set-up; a scale common to all equations,
+  such as ``max|g|``, passed OSQP's point 1.3e-3 off in a flat direction: the soft
+  limits' weights, 5e3, set it).
 
 A point that passes is accepted as it is: it meets the conditions the general way asks of
 its refined plan, which on the same active set differs from it by rounding (the tests
@@ -146,7 +146,8 @@ def _per_equation(size: np.ndarray, grad: np.ndarray, g: np.ndarray,
     (built at set-up): one product with ``|[x; y]|``, where rows of zero multiplier add
     nothing, in place of the active rows' gathered ``|R_A^T| |y_A|``.  Large data fail the
     unscaled norm, so every QP step of theirs takes this test (3e3: 45 of 384 paper-limits
-    steps, 1045 of 1048 mimo4 steps; 16-18 us each the gathered way).  NaN fails.
+    steps, 1045 of 1048 mimo4 steps): 4.6-8.4 us, against 14-24 gathered
+    (``benchmarks/per_equation.py``).  NaN fails.
     """
     scale = size.dot(np.abs(xy))
     scale += np.abs(g)
